@@ -74,11 +74,22 @@ CLOCKS = ("realtime", "lockstep")
 
 
 def _freeze(a: npt.ArrayLike, dtype: Any, shape: tuple[int, ...]) -> Any:
-    frozen = isinstance(a, np.ndarray) and not a.flags.writeable
-    if frozen and a.dtype == dtype and a.shape == shape:  # type: ignore[union-attr]
-        return a  # already frozen (e.g. built by the decoder): no copy
-    arr = np.array(a, dtype=dtype).reshape(shape)
-    arr.setflags(write=False)
+    if isinstance(a, np.ndarray):
+        if not a.flags.writeable and a.dtype == dtype and a.shape == shape:
+            return a  # already frozen (e.g. built by the decoder): no copy
+        arr = a.astype(dtype)  # a copy: the sender may reuse its arrays
+    else:
+        arr = np.array(a, dtype=dtype)
+    if arr.shape != shape:
+        arr = arr.reshape(shape)
+    arr.flags.writeable = False
+    return arr
+
+
+def _frozen(values: list[Any], dtype: Any) -> Any:
+    """A read-only array of already validated decoder values (kept as is by _freeze)."""
+    arr = np.array(values, dtype=dtype)
+    arr.flags.writeable = False
     return arr
 
 
@@ -239,13 +250,13 @@ _TYPES: dict[str, type[Any]] = {
 
 
 def _wire(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        if v.dtype == np.bool_:
-            return [bool(x) for x in v.ravel()]
-        if v.dtype.kind == "i":
-            return [int(x) for x in v.ravel()]
-        return [float(x) for x in v.ravel()]
-    return v
+    # tolist() gives Python bool / int / float for bool / int / float arrays
+    return v.ravel().tolist() if isinstance(v, np.ndarray) else v
+
+
+_FIELD_NAMES: dict[type[Any], tuple[str, ...]] = {
+    c: tuple(f.name for f in dataclasses.fields(c)) for c in _TYPES.values()
+}
 
 
 def encode(msg: Message) -> bytes:
@@ -253,7 +264,7 @@ def encode(msg: Message) -> bytes:
 
     Raises MessageError if the result would exceed :data:`MAX_MESSAGE_BYTES`.
     """
-    values = [_wire(getattr(msg, f.name)) for f in dataclasses.fields(msg)]
+    values = [_wire(getattr(msg, name)) for name in _FIELD_NAMES[type(msg)]]
     data = msgpack.packb([msg.TAG, SCHEMA_VERSION, values], use_bin_type=True)
     if len(data) > MAX_MESSAGE_BYTES:
         raise MessageError(f"{msg.TAG}: encoded size {len(data)} > {MAX_MESSAGE_BYTES}")
@@ -293,9 +304,24 @@ def _str(v: Any, name: str, choices: tuple[str, ...] | None = None) -> str:
 
 
 def _vec(v: Any, name: str, n: int, bound: float) -> F64:
+    return _frozen(_floats(v, name, n, bound), np.float64)  # type: ignore[no-any-return]
+
+
+def _floats(v: Any, name: str, n: int, bound: float) -> list[float]:
+    """``v`` checked to be a list of ``n`` finite numbers within ±``bound``."""
     if not isinstance(v, list) or len(v) != n:
         raise MessageError(f"{name}: expected list of {n}")
-    # plain-Python checks: ~10x cheaper than numpy calls on 3-4 element vectors
+    # plain-Python checks: ~10x cheaper than numpy calls on 3-9 element vectors; the chained
+    # comparison is False for NaN and for +-inf (bound is finite)
+    for x in v:
+        t = type(x)
+        if (t is not float and t is not int) or not -bound <= x <= bound:
+            _vec_error(v, name, bound)
+    return v
+
+
+def _vec_error(v: list[Any], name: str, bound: float) -> None:
+    """Raise the MessageError naming the first bad element of ``v``."""
     for x in v:
         if isinstance(x, bool) or not isinstance(x, int | float):
             raise MessageError(f"{name}: expected numbers")
@@ -303,7 +329,7 @@ def _vec(v: Any, name: str, n: int, bound: float) -> F64:
             raise MessageError(f"{name}: not finite")
         if x > bound or x < -bound:
             raise MessageError(f"{name}: magnitude > {bound:g}")
-    return np.array(v, dtype=np.float64)
+    raise MessageError(f"{name}: invalid")  # pragma: no cover - the caller found one
 
 
 def _opt_vec(v: Any, name: str, n: int, bound: float) -> F64 | None:
@@ -313,10 +339,14 @@ def _opt_vec(v: Any, name: str, n: int, bound: float) -> F64 | None:
 def _opt_quat(v: Any) -> F64 | None:
     if v is None:
         return None
-    quat = _vec(v, "quat_W_tool_wxyz", 4, 1.01)
-    if abs(float(np.linalg.norm(quat)) - 1.0) > 1e-3:
+    return _quat(v)
+
+
+def _quat(v: Any) -> F64:
+    q = _floats(v, "quat_W_tool_wxyz", 4, 1.01)
+    if abs(math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0) > 1e-3:
         raise MessageError("quat_W_tool_wxyz: norm not 1")
-    return quat
+    return _frozen(q, np.float64)  # type: ignore[no-any-return]
 
 
 def _ints(v: Any, name: str, n: int, choices: tuple[int, ...]) -> list[int]:
@@ -336,9 +366,7 @@ def _bools(v: Any, name: str, n: int) -> list[bool]:
 
 def _dec_pose(f: list[Any]) -> PoseCommand:
     L = _LIMITS
-    quat = _vec(f[4], "quat_W_tool_wxyz", 4, 1.01)
-    if abs(float(np.linalg.norm(quat)) - 1.0) > 1e-3:
-        raise MessageError("quat_W_tool_wxyz: norm not 1")
+    quat = _quat(f[4])
     return PoseCommand(
         seq=_int(f[0], "seq"),
         tick=_int(f[1], "tick"),
@@ -349,22 +377,22 @@ def _dec_pose(f: list[Any]) -> PoseCommand:
         omega_W_rad_per_s=_vec(f[6], "omega_W_rad_per_s", 3, L["omega_rad_per_s"]),
         f_operator_N=_opt_vec(f[7], "f_operator_N", 3, L["force_N"]),
         tau_operator_Nm=_opt_vec(f[8], "tau_operator_Nm", 3, L["torque_Nm"]),
-        ve_contact=np.array(_bools(f[9], "ve_contact", 3), dtype=np.bool_),
+        ve_contact=_frozen(_bools(f[9], "ve_contact", 3), np.bool_),
     )
 
 
 def _dec_estimate(f: list[Any]) -> EnvironmentEstimate:
     L = _LIMITS
     model = _ints(f[3], "model", 3, (0, 1, 2))
-    kv = _vec(f[4], "theta_kv", 6, max(L["stiffness"], L["damping"])).reshape(3, 2)
-    if np.any(np.abs(kv[:, 1]) > L["damping"]):
+    kv = _floats(f[4], "theta_kv", 6, max(L["stiffness"], L["damping"]))  # [K0, B0, K1, ...]
+    if any(abs(b) > L["damping"] for b in kv[1::2]):
         raise MessageError(f"theta_kv: damping magnitude > {L['damping']:g}")
-    hc = _vec(f[5], "theta_hc", 9, L["b_over_k"]).reshape(3, 3)
+    hc = _floats(f[5], "theta_hc", 9, L["b_over_k"])  # [lnK0, B/K0, n0, lnK1, ...]
     for i, m in enumerate(model):
-        if m == 1 and (kv[i, 0] < 0 or kv[i, 1] < 0):
+        if m == 1 and (kv[2 * i] < 0 or kv[2 * i + 1] < 0):
             raise MessageError(f"theta_kv[{i}]: negative K or B for selected KV")
         if m == 2:
-            ln_k, b_k, n = hc[i]
+            ln_k, b_k, n = hc[3 * i : 3 * i + 3]
             if not -20.0 <= ln_k <= 30.0:
                 raise MessageError(f"theta_hc[{i}]: ln K outside [-20, 30]")
             if b_k < 0:
@@ -375,12 +403,12 @@ def _dec_estimate(f: list[Any]) -> EnvironmentEstimate:
         seq=_int(f[0], "seq"),
         tick=_int(f[1], "tick"),
         t_s=_float(f[2], "t_s", L["t_s"]),
-        model=np.asarray(model, dtype=np.int8),
-        theta_kv=kv,
-        theta_hc=hc,
-        contact=np.asarray(_bools(f[6], "contact", 3), dtype=np.bool_),
+        model=_frozen(model, np.int8),
+        theta_kv=_frozen(kv, np.float64).reshape(3, 2),
+        theta_hc=_frozen(hc, np.float64).reshape(3, 3),
+        contact=_frozen(_bools(f[6], "contact", 3), np.bool_),
         origin_m=_vec(f[7], "origin_m", 3, L["pos_m"]),
-        direction=np.asarray(_ints(f[8], "direction", 3, (-1, 0, 1)), dtype=np.int8),
+        direction=_frozen(_ints(f[8], "direction", 3, (-1, 0, 1)), np.int8),
         f_measured_N=_opt_vec(f[9], "f_measured_N", 3, L["force_N"]),
         tau_measured_Nm=_opt_vec(f[10], "tau_measured_Nm", 3, L["torque_Nm"]),
         p_W_tip_m=_opt_vec(f[11], "p_W_tip_m", 3, L["pos_m"]),

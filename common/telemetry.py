@@ -54,14 +54,56 @@ def load_telemetry(path: str | os.PathLike[str]) -> dict[str, np.ndarray] | None
         return None
 
 
+CHUNK_ROWS = 4096
+"""Rows per preallocated block: appending writes into place, no per-row allocation."""
+
+
+_FAST_TYPES = (np.ndarray, np.generic, bool, int, float)
+
+
+class _Column:
+    """One column: fixed row shape, a dtype that only widens, rows in preallocated blocks."""
+
+    __slots__ = ("blocks", "dtype", "fast_type", "shape")
+
+    def __init__(self, first: np.ndarray, fast_type: type) -> None:
+        self.shape: tuple[int, ...] = first.shape
+        self.dtype: np.dtype[Any] = first.dtype
+        self.fast_type = fast_type  # values of this type (and dtype/shape) are stored directly
+        self.blocks: list[np.ndarray] = []
+
+    def grow(self) -> None:
+        self.blocks.append(np.empty((CHUNK_ROWS, *self.shape), dtype=self.dtype))
+
+    def widen(self, dtype: np.dtype[Any]) -> None:
+        self.dtype = dtype
+        self.blocks = [b.astype(dtype) for b in self.blocks]
+
+    def rows(self, start: int, stop: int) -> np.ndarray:
+        """Rows ``start:stop`` as one new array."""
+        if stop <= start:
+            return np.empty((0, *self.shape), dtype=self.dtype)
+        b0, b1 = start // CHUNK_ROWS, (stop - 1) // CHUNK_ROWS
+        parts = [self.blocks[b] for b in range(b0, b1 + 1)]
+        joined = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        off = b0 * CHUNK_ROWS
+        return joined[start - off : stop - off].copy()
+
+
 class Telemetry:
-    """In-memory columns, one row per tick."""
+    """In-memory columns, one row per tick.
+
+    The first row fixes each column's keys and shapes; its dtype widens if a later row needs
+    it (an int column that receives a float becomes float, as ``np.stack`` would give).
+    Readers (:meth:`columns`, :meth:`save`, :meth:`checkpoint`, also from a signal handler
+    that interrupted :meth:`append`) see only complete rows.
+    """
 
     def __init__(self) -> None:
-        self._cols: dict[str, list[Any]] = {}
-        self._shapes: dict[str, tuple[int, ...]] = {}
+        self._cols: dict[str, _Column] = {}
+        self._keys: frozenset[str] = frozenset()
         self._rows = 0
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entrant: a signal handler may save mid-append
         self._checkpointed = 0
         self._n_parts = 0
 
@@ -69,25 +111,61 @@ class Telemetry:
         return self._rows
 
     def append(self, **columns: float | int | bool | npt.ArrayLike) -> None:
-        """Add one row. Raises ValueError on a missing/new key or a shape change."""
+        """Add one row (values are copied). Raises ValueError on a missing/new key or a
+        shape change; the row is then not added."""
         with self._lock:
-            if self._rows and set(columns) != set(self._cols):
-                missing = set(self._cols) ^ set(columns)
+            if not self._cols:
+                self._start(columns)
+            elif columns.keys() != self._keys:
+                missing = self._keys ^ set(columns)
                 raise ValueError(
                     f"telemetry: row keys differ from the first row: {sorted(missing)}"
                 )
+            i = self._rows % CHUNK_ROWS
+            cols = self._cols
+            if i == 0:
+                for c in cols.values():
+                    if len(c.blocks) * CHUNK_ROWS <= self._rows:
+                        c.grow()
+            b = self._rows // CHUNK_ROWS
             for name, value in columns.items():
-                arr = np.array(value)  # copy
-                shape = self._shapes.setdefault(name, arr.shape)
-                if arr.shape != shape:
-                    raise ValueError(f"telemetry: {name} shape {arr.shape} != {shape}")
-                self._cols.setdefault(name, []).append(arr)
+                c = cols[name]
+                t = type(value)
+                if t is c.fast_type and (
+                    t is not np.ndarray or (value.shape == c.shape and value.dtype == c.dtype)  # type: ignore[union-attr]
+                ):
+                    c.blocks[b][i] = value
+                else:
+                    self._store_slow(name, c, b, i, value)
             self._rows += 1
 
+    def _start(self, columns: dict[str, Any]) -> None:
+        for name, value in columns.items():
+            arr = np.array(value)
+            fast = type(value) if isinstance(value, _FAST_TYPES) else _Column  # never matches
+            self._cols[name] = _Column(arr, fast)
+        self._keys = frozenset(self._cols)
+
+    @staticmethod
+    def _store_slow(name: str, c: _Column, b: int, i: int, value: Any) -> None:
+        arr = np.asarray(value)
+        if arr.shape != c.shape:
+            raise ValueError(f"telemetry: {name} shape {arr.shape} != {c.shape}")
+        if arr.dtype != c.dtype:
+            wide = np.result_type(c.dtype, arr.dtype)
+            if wide != c.dtype:
+                c.widen(wide)
+        if arr.dtype == c.dtype:
+            c.fast_type = type(value)
+        c.blocks[b][i] = arr
+
     def columns(self) -> dict[str, np.ndarray]:
-        """The stacked columns (copies)."""
+        """The columns of all complete rows (copies)."""
         with self._lock:
-            return {k: np.stack(v) if v else np.empty(0) for k, v in self._cols.items()}
+            n = self._rows
+            if not n:
+                return {k: np.empty(0) for k in self._cols}
+            return {k: c.rows(0, n) for k, c in self._cols.items()}
 
     def save(self, path: str | os.PathLike[str], **extra: npt.ArrayLike) -> Path:
         """Write all rows (plus ``extra`` arrays, e.g. run metadata) to ``path`` atomically."""
@@ -109,7 +187,7 @@ class Telemetry:
             start, stop = self._checkpointed, self._rows
             if stop <= start:
                 return None
-            data = {k: np.stack(v[start:stop]) for k, v in self._cols.items()}
+            data = {k: c.rows(start, stop) for k, c in self._cols.items()}
             self._checkpointed = stop
             n = self._n_parts
             self._n_parts += 1

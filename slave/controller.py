@@ -180,6 +180,7 @@ class DifferentialIK:
         self._inv_dq_max = 1.0 / (self._qd_max * self._dt)
         self._diag6 = np.diag_indices(6)
         self._twist = np.zeros(6)
+        self._y6 = np.zeros(6)
         self._counters = counters
         self._e = np.zeros(6)
         self.q_ref_rad = np.array(Q_HOME_RAD)
@@ -215,11 +216,14 @@ class DifferentialIK:
         q = self.q_ref_rad
         e = self.pose_error(q, p_des_m, R_des)
         J = pin.getFrameJacobian(m, d, self._m.pin_tip_frame_id, pin.LOCAL_WORLD_ALIGNED)
-        JJt = J @ J.T
-        JJt[self._diag6] += self._lam2
-        J_pinv = J.T @ np.linalg.inv(JJt)
+        # J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹, applied through one Cholesky factor (MuJoCo's, no inverse)
+        A = J @ J.T
+        A[self._diag6] += self._lam2
+        mujoco.mju_cholFactor(A, 0.0)
         null = (self._q_post - q) * (self._k_null * self._dt)
-        dq = J_pinv @ (e - J @ null) + null
+        y = self._y6
+        mujoco.mju_cholSolve(y, A, e - J @ null)
+        dq = J.T @ y + null
         ratio = float(np.max(np.abs(dq) * self._inv_dq_max))
         if ratio > 1.0:
             dq *= 1.0 / ratio
@@ -234,7 +238,8 @@ class DifferentialIK:
         twist = self._twist
         twist[:3] = v_des_m_per_s
         twist[3:] = omega_des_rad_per_s
-        qd = J_pinv @ twist
+        mujoco.mju_cholSolve(y, A, twist)
+        qd = J.T @ y
         qd = np.minimum(np.maximum(qd, -self._qd_max), self._qd_max)
         qd[lo_hit & (qd < 0) | hi_hit & (qd > 0)] = 0.0
         self.q_ref_rad = q_clip
@@ -261,8 +266,14 @@ class JointServo:
         mujoco.mj_fullM(mm, md, M)
         M_ii = np.diag(M)[self.models.dof_adr]
         self.kv = 2.0 * self.config.damping_ratio * np.sqrt(self.kp * M_ii)
+        self._kv_over_kp = self.kv / self.kp
+        self._ctrl = md.ctrl[:7]  # a view into MuJoCo's control vector
         self._ctrl_start = md.qpos[self.models.qpos_adr].copy()
         self._ctrl_end = self._ctrl_start.copy()
+        self._ctrl_delta = np.zeros(7)
+        n_sub = substeps_per_tick(self.config.control_dt_s, self.config.physics_dt_s)
+        self._fractions = (np.arange(1, n_sub + 1) / n_sub)[:, None]
+        self._ramp = np.repeat(self._ctrl_end[None, :], n_sub, axis=0)
         for i in range(7):
             mm.actuator_gainprm[i, 0] = self.kp[i]
             mm.actuator_biasprm[i, :3] = (0.0, -self.kp[i], -self.kv[i])
@@ -273,20 +284,23 @@ class JointServo:
         Without the ramp the reference would be a staircase at 1 kHz and the stiff servo
         would jerk the tool every tick (acceleration spikes the wrist sensor would see).
         """
-        target = q_ref_rad + (self.kv / self.kp) * qd_ref_rad_per_s
+        target = q_ref_rad + self._kv_over_kp * qd_ref_rad_per_s
         self._ctrl_start = self._ctrl_end
         self._ctrl_end = target
+        self._ctrl_delta = target - self._ctrl_start
+        self._ramp = self._ctrl_start + self._fractions * self._ctrl_delta
 
     def jump(self, q_ref_rad: np.ndarray) -> None:
         """Set the reference without a ramp (resets)."""
         self._ctrl_start = self._ctrl_end = np.array(q_ref_rad, dtype=float)
+        self._ctrl_delta = np.zeros(7)
+        self._ramp = np.repeat(self._ctrl_end[None, :], len(self._fractions), axis=0)
         self.models.mj_data.ctrl[:7] = q_ref_rad
 
-    def substep(self, fraction: float) -> None:
-        """Write ``ctrl`` for the substep ending at ``fraction`` ∈ (0, 1] of the tick."""
-        self.models.mj_data.ctrl[:7] = self._ctrl_start + fraction * (
-            self._ctrl_end - self._ctrl_start
-        )
+    def substep(self, j: int) -> None:
+        """Write ``ctrl`` for substep ``j`` (0-based) of the tick: the ramp at (j + 1)/n of
+        the way from the previous reference to the new one (precomputed by :meth:`command`)."""
+        self._ctrl[:] = self._ramp[j]
 
 
 def cartesian_servo_stiffness_N_per_m(

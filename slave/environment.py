@@ -208,16 +208,22 @@ class ContactScene:
 
     def force(self, p_W_tip_m: np.ndarray, v_W_tip_m_per_s: np.ndarray) -> np.ndarray:
         """Force (3,) on the tool at the tip [N, world axes]; advances zener states by dt."""
-        px, py, pz = float(p_W_tip_m[0]), float(p_W_tip_m[1]), float(p_W_tip_m[2])
-        f = np.zeros(3)
+        p, v = p_W_tip_m, v_W_tip_m_per_s
+        return np.array(
+            self.force_xyz(
+                float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])
+            )
+        )
+
+    def force_xyz(
+        self, px: float, py: float, pz: float, vx: float, vy: float, vz: float
+    ) -> tuple[float, float, float]:
+        """:meth:`force` on plain floats (the physics substep's hot path): (fx, fy, fz)."""
         self.contact_object = -1
         self.penetration_m = 0.0
         self.penetration_rate_m_per_s = 0.0
-        for i, ((cx, cy, cz), (hx, hy, hz)) in enumerate(
-            zip(self._center, self._half, strict=True)
-        ):
-            rx, ry, rz = px - cx, py - cy, pz - cz
-            r, h = (rx, ry, rz), (hx, hy, hz)
+        for i, ((cx, cy, cz), h) in enumerate(zip(self._center, self._half, strict=True)):
+            r = (px - cx, py - cy, pz - cz)
             face = self._face[i]
             if face is not None:
                 # still pressing through the face it entered by (the object is mounted on
@@ -230,7 +236,8 @@ class ContactScene:
                     self._relax(i, 0.0)
                     continue
             else:
-                dx, dy, dz = hx - abs(rx), hy - abs(ry), hz - abs(rz)
+                rx, ry, rz = r
+                dx, dy, dz = h[0] - abs(rx), h[1] - abs(ry), h[2] - abs(rz)
                 if dx <= 0.0 or dy <= 0.0 or dz <= 0.0:
                     self._relax(i, 0.0)
                     continue
@@ -241,17 +248,21 @@ class ContactScene:
                 else:
                     axis, depth, sign = 1, dy, (1.0 if ry >= 0 else -1.0)
                 self._face[i] = (axis, sign)
-            rate = -sign * float(v_W_tip_m_per_s[axis])
+            vel = (vx, vy, vz)
+            rate = -sign * vel[axis]
             self._relax(i, depth)
             fn = self._normal_force(i, depth, rate)
+            f = [0.0, 0.0, 0.0]
             f[axis] = sign * fn
             mu = self._mat[i].friction_coefficient
             if mu > 0.0 and fn > 0.0:
-                vt = np.array(v_W_tip_m_per_s, dtype=float)
+                vt = list(vel)
                 vt[axis] = 0.0
-                f -= mu * fn * vt / math.sqrt(float(vt @ vt) + self._v_eps2)
+                scale = mu * fn / math.sqrt(vt[0] ** 2 + vt[1] ** 2 + vt[2] ** 2 + self._v_eps2)
+                for j in range(3):
+                    f[j] -= scale * vt[j]
             self.contact_object = i
             self.penetration_m = depth
             self.penetration_rate_m_per_s = rate
-            break
-        return f
+            return f[0], f[1], f[2]
+        return 0.0, 0.0, 0.0

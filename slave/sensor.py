@@ -27,7 +27,7 @@ from slave.robot import PandaModels
 
 __all__ = ["SensorConfig", "WristFTSensor"]
 
-_GRAVITY_W_M_PER_S2 = np.array([0.0, 0.0, -9.81])
+GRAVITY_Z_M_PER_S2 = -9.81  # world z
 
 
 @dataclass(frozen=True)
@@ -42,13 +42,6 @@ class SensorConfig:
     def __post_init__(self) -> None:
         require_nonnegative("force_noise_std_N", self.force_noise_std_N)
         require_nonnegative("torque_noise_std_Nm", self.torque_noise_std_Nm)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b for (3,) vectors (np.cross is slow for single vectors)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
 
 
 class WristFTSensor:
@@ -70,7 +63,8 @@ class WristFTSensor:
         self.mass_kg = m1 + m2
         #: centre of mass of mount + pin in W axes (mount COM at z = 0.01 m, pin at L/2)
         self.c_W_com_m = np.array([0.0, 0.0, (m1 * 0.01 + m2 * tool.length_m / 2) / (m1 + m2)])
-        self._c_hist: list[np.ndarray] = []
+        self._c_local: tuple[float, float, float] = tuple(self.c_W_com_m.tolist())  # type: ignore[assignment]
+        self._c_hist: list[tuple[float, float, float]] = []
 
     def reset(self) -> None:
         """Forget the acceleration history (after a jump of the arm state)."""
@@ -83,28 +77,55 @@ class WristFTSensor:
         return sd[fa : fa + 3].copy(), sd[ta : ta + 3].copy()
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
-        """Compensated (f_env_N, tau_env_W_Nm), world axes; see module doc."""
+        """Compensated (f_env_N, tau_env_W_Nm), world axes; see module doc.
+
+        Plain-float arithmetic on 3-vectors (numpy calls cost more than the maths here).
+        """
         d = self._m.mj_data
-        s_f, s_t = self.read_raw()
+        sd = d.sensordata
+        fa, ta = self._m.force_sensor_adr, self._m.torque_sensor_adr
+        sfx, sfy, sfz = sd[fa : fa + 3].tolist()
+        stx, sty, stz = sd[ta : ta + 3].tolist()
         cfg = self._cfg
         if cfg.force_noise_std_N > 0.0 or cfg.torque_noise_std_Nm > 0.0:
-            noise = self._rng.standard_normal(6)
-            s_f += cfg.force_noise_std_N * noise[:3]
-            s_t += cfg.torque_noise_std_Nm * noise[3:]
-        R = d.site_xmat[self._m.ft_site_id].reshape(3, 3)
-        p_W = d.site_xpos[self._m.ft_site_id]
-        r_com = R @ self.c_W_com_m
-        load = np.zeros(3)
+            nf, nt = cfg.force_noise_std_N, cfg.torque_noise_std_Nm
+            n0, n1, n2, n3, n4, n5 = self._rng.standard_normal(6).tolist()
+            sfx, sfy, sfz = sfx + nf * n0, sfy + nf * n1, sfz + nf * n2
+            stx, sty, stz = stx + nt * n3, sty + nt * n4, stz + nt * n5
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = d.site_xmat[self._m.ft_site_id].tolist()
+        px, py, pz = d.site_xpos[self._m.ft_site_id].tolist()
+        cx, cy, cz = self._c_local
+        rcx = r00 * cx + r01 * cy + r02 * cz  # R c: the centre of mass from W, world axes
+        rcy = r10 * cx + r11 * cy + r12 * cz
+        rcz = r20 * cx + r21 * cy + r22 * cz
+        lx = ly = lz = 0.0
         if cfg.gravity_compensation:
-            load -= _GRAVITY_W_M_PER_S2
+            lz -= GRAVITY_Z_M_PER_S2  # − g
         if cfg.inertia_compensation:
-            self._c_hist.append(p_W + r_com)
-            if len(self._c_hist) > 3:
-                self._c_hist.pop(0)
-            if len(self._c_hist) == 3:
-                c0, c1, c2 = self._c_hist
-                load += (c2 - 2.0 * c1 + c0) / self._dt2
-        load *= self.mass_kg
-        f_env = load - R @ s_f
-        tau_env = _cross(r_com, load) - R @ s_t
+            h = self._c_hist
+            h.append((px + rcx, py + rcy, pz + rcz))
+            if len(h) > 3:
+                del h[0]
+            if len(h) == 3:
+                (ax, ay, az), (bx, by, bz), (ex, ey, ez) = h
+                k = 1.0 / self._dt2
+                lx += (ex - 2.0 * bx + ax) * k
+                ly += (ey - 2.0 * by + ay) * k
+                lz += (ez - 2.0 * bz + az) * k
+        m = self.mass_kg
+        lx, ly, lz = lx * m, ly * m, lz * m
+        f_env = np.array(
+            [
+                lx - (r00 * sfx + r01 * sfy + r02 * sfz),
+                ly - (r10 * sfx + r11 * sfy + r12 * sfz),
+                lz - (r20 * sfx + r21 * sfy + r22 * sfz),
+            ]
+        )
+        tau_env = np.array(
+            [
+                rcy * lz - rcz * ly - (r00 * stx + r01 * sty + r02 * stz),
+                rcz * lx - rcx * lz - (r10 * stx + r11 * sty + r12 * stz),
+                rcx * ly - rcy * lx - (r20 * stx + r21 * sty + r22 * stz),
+            ]
+        )
         return f_env, tau_env

@@ -16,6 +16,7 @@ A tick (no I/O, no clock):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -37,6 +38,8 @@ from slave.controller import (
 from slave.environment import ContactScene, SceneConfig
 from slave.robot import Q_HOME_RAD, PandaModels, ToolConfig, build_models
 from slave.sensor import SensorConfig, WristFTSensor
+
+_OBJ_SITE = mujoco.mjtObj.mjOBJ_SITE
 
 __all__ = ["SlaveConfig", "SlaveStep", "Teleoperator", "quat_to_rot", "rot_to_quat"]
 
@@ -97,8 +100,8 @@ class SlaveStep:
 def quat_to_rot(quat_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) of a (not necessarily normalised) w, x, y, z quaternion."""
     q = np.asarray(quat_wxyz, dtype=float)
-    n = float(np.linalg.norm(q))
-    if not np.isfinite(n) or n < 1e-9:
+    n = math.sqrt(float(q @ q))
+    if not math.isfinite(n) or n < 1e-9:
         raise ValueError("quaternion: zero or non-finite")
     R = np.empty(9)
     mujoco.mju_quat2Mat(R, q / n)
@@ -190,11 +193,10 @@ class Teleoperator:
         quat_des = np.asarray(quat_W_tool_des_wxyz, dtype=float)
         v_des = np.asarray(v_des_m_per_s, dtype=float)
         w_des = np.asarray(omega_des_rad_per_s, dtype=float)
-        if not (
-            np.all(np.isfinite(p_des))
-            and np.all(np.isfinite(quat_des))
-            and np.all(np.isfinite(v_des))
-            and np.all(np.isfinite(w_des))
+        # one check for all four: a sum is finite iff every element is (barring overflow of
+        # absurd values, which are then treated like non-finite ones: hold)
+        if not math.isfinite(
+            sum(p_des.tolist()) + sum(quat_des.tolist()) + sum(v_des.tolist()) + sum(w_des.tolist())
         ):
             p_des, quat_des = self._last_cmd_p, self._last_cmd_quat
             v_des = w_des = np.zeros(3)
@@ -210,19 +212,20 @@ class Teleoperator:
         self._ik.step(p_cmd, R_des, v_des, w_des)
         self._servo.command(self._ik.q_ref_rad, self._ik.qd_ref_rad_per_s)
 
-        f_true = np.zeros(3)
+        f_true = (0.0, 0.0, 0.0)
         tip, tool = m.tip_site_id, m.tool_body_id
         xfrc = d.xfrc_applied
-        servo = self._servo
-        inv_n = 1.0 / self.n_substeps
-        for j in range(1, self.n_substeps + 1):
-            servo.substep(j * inv_n)
+        site_xpos, xipos, vel6 = d.site_xpos, d.xipos, self._vel6
+        servo, force_xyz = self._servo, self.scene.force_xyz
+        for j in range(self.n_substeps):
+            servo.substep(j)
             mujoco.mj_step1(mm, d)
-            p_tip = d.site_xpos[tip]
-            mujoco.mj_objectVelocity(mm, d, mujoco.mjtObj.mjOBJ_SITE, tip, self._vel6, 0)
-            f_true = self.scene.force(p_tip, self._vel6[3:])
-            c = d.xipos[tool]
-            rx, ry, rz = p_tip[0] - c[0], p_tip[1] - c[1], p_tip[2] - c[2]
+            px, py, pz = site_xpos[tip].tolist()
+            mujoco.mj_objectVelocity(mm, d, _OBJ_SITE, tip, vel6, 0)
+            _, _, _, vx, vy, vz = vel6.tolist()
+            f_true = force_xyz(px, py, pz, vx, vy, vz)
+            cx, cy, cz = xipos[tool].tolist()
+            rx, ry, rz = px - cx, py - cy, pz - cz
             fx, fy, fz = f_true
             xfrc[tool] = (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
             mujoco.mj_step2(mm, d)
@@ -247,7 +250,7 @@ class Teleoperator:
             p_W_tip_cmd_m=p_cmd.copy(),
             f_measured_N=f_meas,
             tau_measured_Nm=tau_meas,
-            f_true_N=f_true.copy(),
+            f_true_N=np.array(f_true),
             contact_object=self.scene.contact_object,
             penetration_true_m=self.scene.penetration_m,
             estimate=est,

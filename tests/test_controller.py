@@ -78,15 +78,15 @@ def test_cartesian_servo_stiffness_measured_and_analytic() -> None:
             m.mj_data.xfrc_applied[:] = 0.0
             s = slave.step(p0, quat0, np.zeros(3), np.zeros(3))
         # a constant external tip force through the substeps, in place of the contact law:
-        scene_force = slave.scene.force
+        scene_force = slave.scene.force_xyz
 
-        def constant_force(p: np.ndarray, v: np.ndarray, f: np.ndarray = f) -> np.ndarray:
-            return f.copy()
+        def constant_force(*_p_v: float, f: np.ndarray = f) -> tuple[float, float, float]:
+            return float(f[0]), float(f[1]), float(f[2])
 
-        slave.scene.force = constant_force  # type: ignore[method-assign,assignment]
+        slave.scene.force_xyz = constant_force  # type: ignore[method-assign]
         for _ in range(400):
             s = slave.step(p0, quat0, np.zeros(3), np.zeros(3))
-        slave.scene.force = scene_force  # type: ignore[method-assign]
+        slave.scene.force_xyz = scene_force  # type: ignore[method-assign]
         deflection = s.p_W_tip_m - p0
         k_meas = 20.0 / abs(deflection[axis])
         k_pred = 20.0 / abs(np.linalg.solve(K_analytic, f)[axis])
