@@ -37,7 +37,7 @@ def main() -> None:
                 node = json.loads((Path(tmp) / "run" / "node_slave.json").read_text())
             assert out.ok, out.failure
             sim = out.report["timing"]["sim_s"]
-            loop = float(node["wall_s"])  # the node's loop alone, without start-up
+            loop = float(node["loop_s"])  # the slave's tick loop alone: no start-up, no files
             walls.append(out.report["timing"]["wall_s"])
             loops.append(loop)
             factors.append(sim / loop)

@@ -83,7 +83,7 @@ import dataclasses
 import math
 from array import array
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -253,7 +253,8 @@ class EstimatorConfig:
 
 @dataclass
 class EstimatorOutput:
-    """One tick's result (arrays are fresh copies, shape (n_axes, ...))."""
+    """One tick's result (fresh read-only arrays, shape (n_axes, ...): a message can hold
+    them without copying)."""
 
     contact: NDArray[np.bool_]
     origin_m: FloatArray
@@ -274,6 +275,11 @@ _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 _isfinite = math.isfinite
 _log = math.log
 _exp = math.exp
+
+
+def _read_only(a: NDArray[Any]) -> NDArray[Any]:
+    a.flags.writeable = False
+    return a
 
 
 def _san(x: float) -> float:
@@ -579,13 +585,13 @@ class HybridEstimator:
         flat += f_kv
         flat += f_hc
         flat += f_sel
-        arr = np.array(flat)
+        arr = _read_only(np.array(flat))
         o = 6 * a
         out = EstimatorOutput(
-            contact=np.array([ax.contact for ax in axes], dtype=np.bool_),
+            contact=_read_only(np.array([ax.contact for ax in axes], dtype=np.bool_)),
             origin_m=arr[:a],
-            direction=np.array([ax.direction for ax in axes], dtype=np.int8),
-            model=np.array([ax.model for ax in axes], dtype=np.int8),
+            direction=_read_only(np.array([ax.direction for ax in axes], dtype=np.int8)),
+            model=_read_only(np.array([ax.model for ax in axes], dtype=np.int8)),
             theta_kv=arr[a : 3 * a].reshape(a, 2),
             theta_hc=arr[3 * a : o].reshape(a, 3),
             penetration_m=arr[o : o + a],
@@ -593,7 +599,7 @@ class HybridEstimator:
             f_pred_kv_N=arr[o + 2 * a : o + 3 * a],
             f_pred_hc_N=arr[o + 3 * a : o + 4 * a],
             f_pred_N=arr[o + 4 * a : o + 5 * a],
-            onset_tick=np.array([ax.onset_tick for ax in axes], dtype=np.int64),
+            onset_tick=_read_only(np.array([ax.onset_tick for ax in axes], dtype=np.int64)),
         )
         self._last_out = out
         return out

@@ -437,6 +437,13 @@ class Peer:
         self.nonce = int.from_bytes(os.urandom(8), "little") >> 1
         self.stats = LinkStats()
         self._line: DelayLine[tuple[float, int, bytes]] = DelayLine(outbound, rng)
+        # lockstep without loss, jitter, duplicates or cuts: the line would only add d_out
+        self._clean_line = (
+            outbound.jitter_ms == 0.0
+            and outbound.loss == 0.0
+            and outbound.duplicate == 0.0
+            and not outbound.cuts
+        )
         self._t0 = time.monotonic()
         self._peer_nonce: int | None = None
         self._lock = threading.Lock()
@@ -648,15 +655,19 @@ class Peer:
         if self.clock == "lockstep":
             dt = self.dt_s
             t = tick * dt
-            for m in msgs:
-                line.push((created, tick, encode(m)), t)
-            popped = line.pop_all()
-            if popped:
-                d_out = self.d_out
+            d_out = self.d_out
+            new: list[tuple[int, float, bytes]]
+            if self._clean_line:  # no impairment: every message is due d_out ticks later
+                new = [(tick + d_out, created, encode(m)) for m in msgs]
+                line.stats.sent += len(new)
+            else:
+                for m in msgs:
+                    line.push((created, tick, encode(m)), t)
                 new = [
                     (max(round(release_s / dt), sent_tick + d_out), c, data)
-                    for release_s, (c, sent_tick, data) in popped
+                    for release_s, (c, sent_tick, data) in line.pop_all()
                 ]
+            if new:
                 nbytes = sum(len(e[2]) for e in new)
                 if self._pend and (
                     len(self._pend) + len(new) > _BATCH_FLUSH_MSGS

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, TypeVar
 
 import msgpack
 import numpy as np
@@ -241,6 +241,7 @@ class Telemetry(_Base):
 
 
 Message = PoseCommand | EnvironmentEstimate | Heartbeat | Hello | Telemetry
+_M = TypeVar("_M", bound=_Base)
 _TYPES: dict[str, type[Any]] = {
     c.TAG: c for c in (PoseCommand, EnvironmentEstimate, Heartbeat, Hello, Telemetry)
 }
@@ -364,10 +365,21 @@ def _bools(v: Any, name: str, n: int) -> list[bool]:
     return list(v)
 
 
+def _validated(cls: type[_M], **fields: Any) -> _M:
+    """An instance of ``cls`` from decoder output that is already checked and frozen
+    (every field given): skips ``__post_init__``, whose copies and checks would repeat the
+    decoder's."""
+    obj = object.__new__(cls)
+    for name, value in fields.items():
+        object.__setattr__(obj, name, value)
+    return obj
+
+
 def _dec_pose(f: list[Any]) -> PoseCommand:
     L = _LIMITS
     quat = _quat(f[4])
-    return PoseCommand(
+    return _validated(
+        PoseCommand,
         seq=_int(f[0], "seq"),
         tick=_int(f[1], "tick"),
         t_s=_float(f[2], "t_s", L["t_s"]),
@@ -399,7 +411,8 @@ def _dec_estimate(f: list[Any]) -> EnvironmentEstimate:
                 raise MessageError(f"theta_hc[{i}]: negative B/K for selected HC")
             if not 0.5 <= n <= 3.0:
                 raise MessageError(f"theta_hc[{i}]: n outside [0.5, 3]")
-    return EnvironmentEstimate(
+    return _validated(
+        EnvironmentEstimate,
         seq=_int(f[0], "seq"),
         tick=_int(f[1], "tick"),
         t_s=_float(f[2], "t_s", L["t_s"]),

@@ -73,7 +73,8 @@ class LoopResult:
     outcome: str = "not started"  # completed | interrupted | peer_lost | handshake_failed
     message: str = ""
     ticks: int = 0
-    wall_s: float = 0.0
+    wall_s: float = 0.0  # the whole node: Zenoh open, handshake, ticks, files
+    loop_s: float = 0.0  # the ticks alone: first tick to the end of the loop
     sim_s: float = 0.0
     late_ticks: int = 0
     bare_loop_late_ticks: int | None = None
@@ -138,6 +139,7 @@ def run_loop(
     checkpoint_ticks = max(1, round(checkpoint_every_s / dt_s))
     peer_role = "slave" if role == "master" else "master"
     wall0 = time.monotonic()
+    loop0: float | None = None
     rt: RealtimeClock | None = None
     peer: Peer | None = None
     was_up = False
@@ -200,7 +202,7 @@ def run_loop(
             if rt is not None:  # catch-up ticks after a stall run back to back: ticks ≠ wall
                 row["wall_s"] = tick_wall_s
                 row["silence_s"] = min(silence_up, tick_wall_s)  # what ``up`` was decided on
-            telemetry.append(**row)
+            telemetry.append_row(row)
             result.ticks = k + 1
             if (k + 1) % checkpoint_ticks == 0:  # survives even a SIGKILL
                 telemetry.checkpoint(tele_path)
@@ -238,6 +240,8 @@ def run_loop(
         _say(role, f"{peer_role} gone: {err}")
     finally:
         result.wall_s = time.monotonic() - wall0
+        if loop0 is not None:
+            result.loop_s = time.monotonic() - loop0
         result.sim_s = result.ticks * dt_s
         if rt is not None:
             st = rt.stats()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -113,6 +113,10 @@ class Telemetry:
     def append(self, **columns: float | int | bool | npt.ArrayLike) -> None:
         """Add one row (values are copied). Raises ValueError on a missing/new key or a
         shape change; the row is then not added."""
+        self.append_row(columns)
+
+    def append_row(self, columns: Mapping[str, Any]) -> None:
+        """:meth:`append` with the row as a mapping (no keyword expansion)."""
         with self._lock:
             if not self._cols:
                 self._start(columns)
@@ -139,7 +143,7 @@ class Telemetry:
                     self._store_slow(name, c, b, i, value)
             self._rows += 1
 
-    def _start(self, columns: dict[str, Any]) -> None:
+    def _start(self, columns: Mapping[str, Any]) -> None:
         for name, value in columns.items():
             arr = np.array(value)
             fast = type(value) if isinstance(value, _FAST_TYPES) else _Column  # never matches

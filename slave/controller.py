@@ -27,6 +27,7 @@ The effective Cartesian servo stiffness at the tip is K_x = (J_p K_q⁻¹ J_pᵀ
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -128,15 +129,17 @@ class CommandLimiter:
     """Workspace box and maximum-contact-force limits on the desired tool-tip position."""
 
     def __init__(self, config: ControllerConfig, counters: ClampCounters) -> None:
-        self._lo = np.array(config.workspace_lower_m)
-        self._hi = np.array(config.workspace_upper_m)
+        self._lo_hi = (
+            tuple(float(x) for x in config.workspace_lower_m),
+            tuple(float(x) for x in config.workspace_upper_m),
+        )
         self._f_max_N = config.max_contact_force_N
         self._counters = counters
-        self._p_prev_m: np.ndarray | None = None
+        self._p_prev_m: list[float] | None = None
 
     def reset(self, p_W_tip_m: np.ndarray) -> None:
         """Forget the previous command (next one starts from ``p_W_tip_m``)."""
-        self._p_prev_m = np.array(p_W_tip_m, dtype=float)
+        self._p_prev_m = [float(x) for x in p_W_tip_m]
 
     def limit(self, p_W_tip_des_m: np.ndarray, f_env_N: np.ndarray) -> tuple[np.ndarray, bool]:
         """Return (allowed desired tip position, force-limit active).
@@ -145,21 +148,25 @@ class CommandLimiter:
         stripped of its component along −f_env (pressing further); moving back or sideways
         stays allowed.
         """
-        p = np.minimum(np.maximum(p_W_tip_des_m, self._lo), self._hi)
-        if not np.array_equal(p, p_W_tip_des_m):
+        # plain floats: a handful of numpy calls on 3-vectors would cost more than the maths
+        px, py, pz = p_W_tip_des_m.tolist()
+        (lx, ly, lz), (hx, hy, hz) = self._lo_hi
+        p_l = [min(max(px, lx), hx), min(max(py, ly), hy), min(max(pz, lz), hz)]
+        if p_l != [px, py, pz]:
             self._counters.workspace += 1
         force_limited = False
-        f_norm = float(np.linalg.norm(f_env_N))
+        fx, fy, fz = f_env_N.tolist()
+        f_norm = math.sqrt(fx * fx + fy * fy + fz * fz)
         if self._p_prev_m is not None and f_norm > self._f_max_N:
             force_limited = True
-            n_into = -f_env_N / f_norm
-            step = p - self._p_prev_m
-            along = float(step @ n_into)
+            n_into = (-fx / f_norm, -fy / f_norm, -fz / f_norm)
+            prev = self._p_prev_m
+            along = sum((p_l[j] - prev[j]) * n_into[j] for j in range(3))
             if along > 0.0:
-                p = p - along * n_into
+                p_l = [p_l[j] - along * n_into[j] for j in range(3)]
                 self._counters.contact_force += 1
-        self._p_prev_m = p.copy()
-        return p, force_limited
+        self._p_prev_m = p_l
+        return np.array(p_l), force_limited
 
 
 class DifferentialIK:
@@ -178,7 +185,7 @@ class DifferentialIK:
         self._q_hi = models.q_upper_rad - margin
         self._qd_max = models.qd_max_rad_per_s * config.velocity_limit_fraction
         self._inv_dq_max = 1.0 / (self._qd_max * self._dt)
-        self._diag6 = np.diag_indices(6)
+        self._lam2_eye6 = self._lam2 * np.eye(6)
         self._twist = np.zeros(6)
         self._y6 = np.zeros(6)
         self._counters = counters
@@ -218,13 +225,13 @@ class DifferentialIK:
         J = pin.getFrameJacobian(m, d, self._m.pin_tip_frame_id, pin.LOCAL_WORLD_ALIGNED)
         # J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹, applied through one Cholesky factor (MuJoCo's, no inverse)
         A = J @ J.T
-        A[self._diag6] += self._lam2
+        A += self._lam2_eye6
         mujoco.mju_cholFactor(A, 0.0)
         null = (self._q_post - q) * (self._k_null * self._dt)
         y = self._y6
         mujoco.mju_cholSolve(y, A, e - J @ null)
         dq = J.T @ y + null
-        ratio = float(np.max(np.abs(dq) * self._inv_dq_max))
+        ratio = float((np.abs(dq) * self._inv_dq_max).max())
         if ratio > 1.0:
             dq *= 1.0 / ratio
             self._counters.joint_velocity += 1
@@ -232,16 +239,17 @@ class DifferentialIK:
         q_clip = np.minimum(np.maximum(q_new, self._q_lo), self._q_hi)
         lo_hit = q_clip <= self._q_lo
         hi_hit = q_clip >= self._q_hi
-        if lo_hit.any() or hi_hit.any():
-            if not np.array_equal(q_clip, q_new):
-                self._counters.joint_position += 1
+        at_limit = bool((lo_hit | hi_hit).any())
+        if at_limit and not np.array_equal(q_clip, q_new):
+            self._counters.joint_position += 1
         twist = self._twist
         twist[:3] = v_des_m_per_s
         twist[3:] = omega_des_rad_per_s
         mujoco.mju_cholSolve(y, A, twist)
         qd = J.T @ y
         qd = np.minimum(np.maximum(qd, -self._qd_max), self._qd_max)
-        qd[lo_hit & (qd < 0) | hi_hit & (qd > 0)] = 0.0
+        if at_limit:
+            qd[lo_hit & (qd < 0) | hi_hit & (qd > 0)] = 0.0
         self.q_ref_rad = q_clip
         self.qd_ref_rad_per_s = qd
 

@@ -194,7 +194,7 @@ class SlaveNode:
                     k, p_des, c.ve_contact, pe.contact, pe.direction, prev.p_W_tip_m,
                     prev.f_measured_N, pe.penetration_m,
                 )  # fmt: skip
-                if not np.array_equal(p_g, p_des):
+                if p_g.tolist() != p_des.tolist():  # (all finite) cheaper than array_equal
                     v_des = np.where(p_g != p_des, 0.0, v_des)
                 p_des = p_g
             st = self._track(p_des, c.quat_W_tool_wxyz, v_des, c.omega_W_rad_per_s)
@@ -248,7 +248,7 @@ class SlaveNode:
             "holding": self.holding,
             "reengaging": self.reengaging and not self.holding,
             "cmd_age_s": cmd_age,
-            "clamped": int(np.sum(st.clamp_counts)),
+            "clamped": sum(st.clamp_counts.tolist()),
             "force_limited": st.force_limited,
             "guard_active": np.array(self.guard.active),
             "guard_handed_over": np.array(self.guard.handed_over),

@@ -66,7 +66,7 @@ class SlaveConfig:
 
 @dataclass(frozen=True)
 class SlaveStep:
-    """Result of one tick (arrays are fresh copies; world axes, SI units).
+    """Result of one tick (fresh arrays, those sent on read-only; world axes, SI units).
 
     ``p_W_tip_m``/``quat_W_tool_wxyz``: forward kinematics of the measured joints (what the
     estimator sees). ``p_W_tip_true_m``: MuJoCo's actual tip incl. mount deflection (truth).
@@ -232,10 +232,15 @@ class Teleoperator:
         p_true = d.site_xpos[tip].copy()
 
         f_meas, tau_meas = self.sensor.read()
+        # read-only: an EnvironmentEstimate can then hold them without a copy
+        f_meas.flags.writeable = tau_meas.flags.writeable = False
         self._f_meas_N = f_meas
         q = d.qpos[m.qpos_adr].copy()
         qd = d.qvel[m.dof_adr].copy()
         p_fk, R_fk = m.pin_tip_pose(q)
+        p_fk.flags.writeable = False
+        quat_fk = rot_to_quat(R_fk)
+        quat_fk.flags.writeable = False
         est = self._estimate(p_fk, f_meas)
         self.tick += 1
         return SlaveStep(
@@ -245,7 +250,7 @@ class Teleoperator:
             qd_rad_per_s=qd,
             q_ref_rad=self._ik.q_ref_rad.copy(),
             p_W_tip_m=p_fk,
-            quat_W_tool_wxyz=rot_to_quat(R_fk),
+            quat_W_tool_wxyz=quat_fk,
             p_W_tip_true_m=p_true,
             p_W_tip_cmd_m=p_cmd.copy(),
             f_measured_N=f_meas,
