@@ -2,8 +2,10 @@
 
 Runs ``steel_plate`` (slave with MuJoCo physics, IK, estimator; master with admittance
 and VE; Zenoh between two OS processes) in lockstep for each one-way delay given and
-prints simulated seconds per wall second. Wall time includes process start-up
-(imports, MuJoCo model build, Zenoh handshake), reported separately.
+prints simulated seconds per wall second of the slave's tick loop (``loop_s`` in
+``node_slave.json``: first tick to last, no start-up, no files) and, for reference, of the
+whole ``mmt run`` (process start-up, imports, MuJoCo model build, Zenoh handshake and the
+run folder included). Medians over ``--repeat`` runs.
 
     python benchmarks/bench_lockstep.py [--delays-ms 0,5,25,50] [--duration 6]
 """
@@ -27,9 +29,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     base = resolve_scenario("steel_plate")
-    print(f"{'one-way delay':>14} {'sim s':>6} {'wall s':>7} {'loop s':>7} {'× real time':>12}")
+    print(
+        f"{'one-way delay':>14} {'sim s':>6} {'run s':>6} {'loop s':>7}"
+        f" {'× real time (loop)':>19} {'(whole run)':>12}"
+    )
     for d in (float(x) for x in args.delays_ms.split(",")):
-        factors, walls, loops = [], [], []
+        factors, walls, loops, whole = [], [], [], []
         for _ in range(args.repeat):
             scn = base.with_overrides(delay_ms=(d, d), duration_s=args.duration)
             with tempfile.TemporaryDirectory() as tmp:
@@ -41,9 +46,11 @@ def main() -> None:
             walls.append(out.report["timing"]["wall_s"])
             loops.append(loop)
             factors.append(sim / loop)
+            whole.append(sim / out.report["timing"]["wall_s"])
         print(
-            f"{d:>11.0f} ms {args.duration:>6.1f} {statistics.median(walls):>7.2f}"
-            f" {statistics.median(loops):>7.2f} {statistics.median(factors):>11.2f}×"
+            f"{d:>11.0f} ms {args.duration:>6.1f} {statistics.median(walls):>6.2f}"
+            f" {statistics.median(loops):>7.2f} {statistics.median(factors):>18.2f}×"
+            f" {statistics.median(whole):>11.2f}×"
         )
 
 

@@ -83,7 +83,7 @@ import dataclasses
 import math
 from array import array
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -251,10 +251,9 @@ class EstimatorConfig:
         raise ConfigError(f"preset: unknown estimator preset {name!r} (known: default, paper)")
 
 
-@dataclass
-class EstimatorOutput:
+class EstimatorOutput(NamedTuple):
     """One tick's result (fresh read-only arrays, shape (n_axes, ...): a message can hold
-    them without copying)."""
+    them without copying). A NamedTuple: immutable and cheap to build at 1 kHz."""
 
     contact: NDArray[np.bool_]
     origin_m: FloatArray

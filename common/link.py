@@ -668,14 +668,14 @@ class Peer:
                     for release_s, (c, sent_tick, data) in line.pop_all()
                 ]
             if new:
-                nbytes = sum(len(e[2]) for e in new)
+                nbytes = sum([len(e[2]) for e in new])
                 if self._pend and (
                     len(self._pend) + len(new) > _BATCH_FLUSH_MSGS
                     or self._pend_bytes + nbytes > _BATCH_FLUSH_BYTES
                 ):
                     self.flush()
                 self._pend.extend(new)
-                self._pend_ticks.extend(tick for _ in new)
+                self._pend_ticks += [tick] * len(new)
                 self._pend_bytes += nbytes
             if tick > self._pend_wm:
                 self._pend_wm = tick

@@ -305,7 +305,7 @@ def _str(v: Any, name: str, choices: tuple[str, ...] | None = None) -> str:
 
 
 def _vec(v: Any, name: str, n: int, bound: float) -> F64:
-    return _frozen(_floats(v, name, n, bound), np.float64)  # type: ignore[no-any-return]
+    return _frozen(_floats(v, name, n, bound), np.float64)
 
 
 def _floats(v: Any, name: str, n: int, bound: float) -> list[float]:
@@ -347,7 +347,7 @@ def _quat(v: Any) -> F64:
     q = _floats(v, "quat_W_tool_wxyz", 4, 1.01)
     if abs(math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0) > 1e-3:
         raise MessageError("quat_W_tool_wxyz: norm not 1")
-    return _frozen(q, np.float64)  # type: ignore[no-any-return]
+    return _frozen(q, np.float64)
 
 
 def _ints(v: Any, name: str, n: int, choices: tuple[int, ...]) -> list[int]:

@@ -136,7 +136,7 @@ class Telemetry:
                 c = cols[name]
                 t = type(value)
                 if t is c.fast_type and (
-                    t is not np.ndarray or (value.shape == c.shape and value.dtype == c.dtype)  # type: ignore[union-attr]
+                    t is not np.ndarray or (value.shape == c.shape and value.dtype == c.dtype)
                 ):
                     c.blocks[b][i] = value
                 else:

@@ -258,8 +258,11 @@ class DifferentialIK:
 class JointServo:
     """High-gain joint PD on MuJoCo's position actuators (gravity: body gravcomp).
 
-    Actuator i: force = kp_i·ctrl_i − kp_i·q_i − kv_i·q̇_i; with
-    ctrl = q_ref + (kv/kp)·qd_ref this is kp (q_ref − q) + kv (qd_ref − q̇).
+    Actuator i: force = kp_i·a_i − kp_i·q_i − kv_i·q̇_i, where the activation a_i is the
+    position reference (integrator dynamics, ȧ_i = ctrl_i). With a = q_ref + (kv/kp)·qd_ref
+    this is kp (q_ref − q) + kv (qd_ref − q̇). Each tick, ctrl is set so that a ramps linearly
+    from where it is to the new reference over the tick; the substeps use it at their end
+    (``actearly``), i.e. at (j + 1)/n of the way.
     """
 
     models: PandaModels
@@ -275,13 +278,9 @@ class JointServo:
         M_ii = np.diag(M)[self.models.dof_adr]
         self.kv = 2.0 * self.config.damping_ratio * np.sqrt(self.kp * M_ii)
         self._kv_over_kp = self.kv / self.kp
-        self._ctrl = md.ctrl[:7]  # a view into MuJoCo's control vector
-        self._ctrl_start = md.qpos[self.models.qpos_adr].copy()
-        self._ctrl_end = self._ctrl_start.copy()
-        self._ctrl_delta = np.zeros(7)
-        n_sub = substeps_per_tick(self.config.control_dt_s, self.config.physics_dt_s)
-        self._fractions = (np.arange(1, n_sub + 1) / n_sub)[:, None]
-        self._ramp = np.repeat(self._ctrl_end[None, :], n_sub, axis=0)
+        self._inv_tick_s = 1.0 / self.config.control_dt_s
+        self._ctrl = md.ctrl[:7]  # views into MuJoCo's control and activation vectors
+        self._act = md.act[:7]
         for i in range(7):
             mm.actuator_gainprm[i, 0] = self.kp[i]
             mm.actuator_biasprm[i, :3] = (0.0, -self.kp[i], -self.kv[i])
@@ -293,22 +292,12 @@ class JointServo:
         would jerk the tool every tick (acceleration spikes the wrist sensor would see).
         """
         target = q_ref_rad + self._kv_over_kp * qd_ref_rad_per_s
-        self._ctrl_start = self._ctrl_end
-        self._ctrl_end = target
-        self._ctrl_delta = target - self._ctrl_start
-        self._ramp = self._ctrl_start + self._fractions * self._ctrl_delta
+        self._ctrl[:] = (target - self._act) * self._inv_tick_s
 
     def jump(self, q_ref_rad: np.ndarray) -> None:
         """Set the reference without a ramp (resets)."""
-        self._ctrl_start = self._ctrl_end = np.array(q_ref_rad, dtype=float)
-        self._ctrl_delta = np.zeros(7)
-        self._ramp = np.repeat(self._ctrl_end[None, :], len(self._fractions), axis=0)
-        self.models.mj_data.ctrl[:7] = q_ref_rad
-
-    def substep(self, j: int) -> None:
-        """Write ``ctrl`` for substep ``j`` (0-based) of the tick: the ramp at (j + 1)/n of
-        the way from the previous reference to the new one (precomputed by :meth:`command`)."""
-        self._ctrl[:] = self._ramp[j]
+        self._act[:] = q_ref_rad
+        self._ctrl[:] = 0.0
 
 
 def cartesian_servo_stiffness_N_per_m(

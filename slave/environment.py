@@ -206,6 +206,33 @@ class ContactScene:
         a = mat.maxwell_stiffness_N_per_m * self._dt / mat.maxwell_damping_Ns_per_m
         self._maxwell_s[i] = (self._maxwell_s[i] + a * depth) / (1.0 + a)
 
+    def clear_of_objects(self, px: float, py: float, pz: float, margin_m: float) -> bool:
+        """True if the point lies more than ``margin_m`` outside every object (per axis) and
+        no object holds an entry face: no contact force is possible within that margin."""
+        for i, ((cx, cy, cz), (hx, hy, hz)) in enumerate(
+            zip(self._center, self._half, strict=True)
+        ):
+            if self._face[i] is not None:
+                return False
+            if (
+                abs(px - cx) < hx + margin_m
+                and abs(py - cy) < hy + margin_m
+                and abs(pz - cz) < hz + margin_m
+            ):
+                return False
+        return True
+
+    def advance_free(self, n_steps: int) -> None:
+        """``n_steps`` physics steps out of contact: what :meth:`force_xyz` would do for a
+        point clear of every object (internal states relax; no contact)."""
+        self.contact_object = -1
+        self.penetration_m = 0.0
+        self.penetration_rate_m_per_s = 0.0
+        for i in range(len(self._mat)):
+            if self._mat[i].law == "zener":
+                for _ in range(n_steps):
+                    self._relax(i, 0.0)
+
     def force(self, p_W_tip_m: np.ndarray, v_W_tip_m_per_s: np.ndarray) -> np.ndarray:
         """Force (3,) on the tool at the tip [N, world axes]; advances zener states by dt."""
         p, v = p_W_tip_m, v_W_tip_m_per_s

@@ -15,7 +15,9 @@ One URDF, two models:
     (x, y, z of ``W``) with that stiffness and ``mount_damping_Ns_per_m``: the compliant
     mount ``k_r`` the kinematics do not measure, which reproduces the paper's
     identifiability limit ``k_max = k_r k_o / (k_r + k_o)`` (sec. III-C).
-  - one position actuator per arm joint (``kp``, ``kv`` set by the controller).
+  - one position actuator per arm joint (``kp``, ``kv`` set by the controller) whose
+    position reference is its activation (integrator dynamics, ``ctrl`` = reference rate),
+    so the reference ramps linearly through a tick's substeps inside MuJoCo.
 
   All bodies get ``gravcomp = 1`` (gravity compensation as a passive force, exact) and
   MuJoCo's own contacts are disabled: contact with objects is the ground-truth law of
@@ -179,7 +181,8 @@ class PandaModels:
         d.qpos[:] = 0.0
         d.qvel[:] = 0.0
         d.qpos[self.qpos_adr] = q_rad
-        d.ctrl[:] = q_rad
+        d.act[:] = q_rad  # the servo reference (integrator activation), at rest
+        d.ctrl[:] = 0.0
         d.xfrc_applied[:] = 0.0
         mujoco.mj_forward(self.mj_model, d)
 
@@ -275,6 +278,11 @@ def build_models(
             trntype=mujoco.mjtTrn.mjTRN_JOINT,
             gaintype=mujoco.mjtGain.mjGAIN_FIXED,
             biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            # the position reference is the activation, ctrl its rate: the reference ramps
+            # linearly through the substeps of a tick inside MuJoCo (actearly: each substep
+            # uses the reference at its end)
+            dyntype=mujoco.mjtDyn.mjDYN_INTEGRATOR,
+            actearly=True,
             gainprm=[0.0] + [0.0] * 9,
             biasprm=[0.0] * 10,
         )

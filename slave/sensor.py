@@ -63,7 +63,7 @@ class WristFTSensor:
         self.mass_kg = m1 + m2
         #: centre of mass of mount + pin in W axes (mount COM at z = 0.01 m, pin at L/2)
         self.c_W_com_m = np.array([0.0, 0.0, (m1 * 0.01 + m2 * tool.length_m / 2) / (m1 + m2)])
-        self._c_local: tuple[float, float, float] = tuple(self.c_W_com_m.tolist())  # type: ignore[assignment]
+        self._c_local: tuple[float, float, float] = tuple(self.c_W_com_m.tolist())
         self._c_hist: list[tuple[float, float, float]] = []
 
     def reset(self) -> None:

@@ -7,7 +7,10 @@ A tick (no I/O, no clock):
 3. joint servo reference into MuJoCo's position actuators;
 4. ``n_sub = control_dt / physics_dt`` physics substeps, each: kinematics (``mj_step1``),
    ground-truth contact force at the actual tool tip from :mod:`slave.environment`
-   applied via ``xfrc_applied``, integration (``mj_step2``);
+   applied via ``xfrc_applied``, integration (``mj_step2``). The joint reference ramps
+   inside MuJoCo (integrator actuators, :class:`slave.controller.JointServo`), so a tick
+   whose tip is clear of every object by :data:`FREE_MARGIN_M` plus three ticks of travel
+   runs all its substeps in one ``mj_step`` call (zero contact force, same result);
 5. wrist F/T sensing with noise and gravity compensation (:mod:`slave.sensor`);
 6. forward kinematics (Pinocchio, rigid tool: the compliant mount is *not* measured) of the
    measured joints → ``p_W_tip_m``, ``quat_W_tool_wxyz``;
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -40,6 +44,11 @@ from slave.robot import Q_HOME_RAD, PandaModels, ToolConfig, build_models
 from slave.sensor import SensorConfig, WristFTSensor
 
 _OBJ_SITE = mujoco.mjtObj.mjOBJ_SITE
+
+#: a tick runs its substeps in one MuJoCo call when the tip is farther than
+#: FREE_MARGIN_M + FREE_SPEED_FACTOR · |v_tip| · control_dt from every object
+FREE_MARGIN_M = 0.002
+FREE_SPEED_FACTOR = 3.0
 
 __all__ = ["SlaveConfig", "SlaveStep", "Teleoperator", "quat_to_rot", "rot_to_quat"]
 
@@ -64,9 +73,9 @@ class SlaveConfig:
             raise ConfigError("initial_quat_wxyz: must be a unit quaternion")
 
 
-@dataclass(frozen=True)
-class SlaveStep:
-    """Result of one tick (fresh arrays, those sent on read-only; world axes, SI units).
+class SlaveStep(NamedTuple):
+    """Result of one tick (fresh arrays, those sent on read-only; world axes, SI units; a
+    NamedTuple: immutable and cheap to build at 1 kHz).
 
     ``p_W_tip_m``/``quat_W_tool_wxyz``: forward kinematics of the measured joints (what the
     estimator sees). ``p_W_tip_true_m``: MuJoCo's actual tip incl. mount deflection (truth).
@@ -99,13 +108,18 @@ class SlaveStep:
 
 def quat_to_rot(quat_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) of a (not necessarily normalised) w, x, y, z quaternion."""
-    q = np.asarray(quat_wxyz, dtype=float)
-    n = math.sqrt(float(q @ q))
-    if not math.isfinite(n) or n < 1e-9:
+    w, x, y, z = np.asarray(quat_wxyz, dtype=float).reshape(4).tolist()
+    n2 = w * w + x * x + y * y + z * z
+    if not math.isfinite(n2) or n2 < 1e-18:
         raise ValueError("quaternion: zero or non-finite")
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, q / n)
-    return R.reshape(3, 3)
+    s = 2.0 / n2
+    return np.array(
+        [
+            [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+            [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
+            [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)],
+        ]
+    )
 
 
 def rot_to_quat(R: np.ndarray) -> np.ndarray:
@@ -133,6 +147,9 @@ class Teleoperator:
         self.scene = ContactScene(config.scene, cc.physics_dt_s)
         self.sensor = WristFTSensor(self.models, config.sensor, rng, cc.control_dt_s)
         self._vel6 = np.zeros(6)
+        self._xfrc_set = False
+        #: ticks whose substeps ran in one MuJoCo call (far from every object)
+        self.free_ticks = 0
         self.tick = 0
         self._f_meas_N = np.zeros(3)
         self._estimator = HybridEstimator(config.estimator, n_axes=3, dt_s=self.dt_s)
@@ -216,19 +233,34 @@ class Teleoperator:
         tip, tool = m.tip_site_id, m.tool_body_id
         xfrc = d.xfrc_applied
         site_xpos, xipos, vel6 = d.site_xpos, d.xipos, self._vel6
-        servo, force_xyz = self._servo, self.scene.force_xyz
-        for j in range(self.n_substeps):
-            servo.substep(j)
-            mujoco.mj_step1(mm, d)
-            px, py, pz = site_xpos[tip].tolist()
-            mujoco.mj_objectVelocity(mm, d, _OBJ_SITE, tip, vel6, 0)
-            _, _, _, vx, vy, vz = vel6.tolist()
-            f_true = force_xyz(px, py, pz, vx, vy, vz)
-            cx, cy, cz = xipos[tool].tolist()
-            rx, ry, rz = px - cx, py - cy, pz - cz
-            fx, fy, fz = f_true
-            xfrc[tool] = (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
-            mujoco.mj_step2(mm, d)
+        force_xyz, n_sub = self.scene.force_xyz, self.n_substeps
+        # far from every object no contact force can arise this tick: all substeps in one
+        # MuJoCo call (what the loop below does with zero force, bit for bit)
+        px, py, pz = site_xpos[tip].tolist()
+        mujoco.mj_objectVelocity(mm, d, _OBJ_SITE, tip, vel6, 0)
+        _, _, _, vx, vy, vz = vel6.tolist()
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        margin = FREE_MARGIN_M + FREE_SPEED_FACTOR * speed * self.dt_s
+        if self.scene.clear_of_objects(px, py, pz, margin):
+            if self._xfrc_set:
+                xfrc[tool] = 0.0
+                self._xfrc_set = False
+            mujoco.mj_step(mm, d, n_sub)
+            self.scene.advance_free(n_sub)
+            self.free_ticks += 1
+        else:
+            self._xfrc_set = True
+            for _ in range(n_sub):
+                mujoco.mj_step1(mm, d)
+                px, py, pz = site_xpos[tip].tolist()
+                mujoco.mj_objectVelocity(mm, d, _OBJ_SITE, tip, vel6, 0)
+                _, _, _, vx, vy, vz = vel6.tolist()
+                f_true = force_xyz(px, py, pz, vx, vy, vz)
+                cx, cy, cz = xipos[tool].tolist()
+                rx, ry, rz = px - cx, py - cy, pz - cz
+                fx, fy, fz = f_true
+                xfrc[tool] = (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
+                mujoco.mj_step2(mm, d)
         p_true = d.site_xpos[tip].copy()
 
         f_meas, tau_meas = self.sensor.read()

@@ -84,9 +84,11 @@ def test_cartesian_servo_stiffness_measured_and_analytic() -> None:
             return float(f[0]), float(f[1]), float(f[2])
 
         slave.scene.force_xyz = constant_force  # type: ignore[method-assign]
+        slave.scene.clear_of_objects = lambda *_a: False  # type: ignore[method-assign]
         for _ in range(400):
             s = slave.step(p0, quat0, np.zeros(3), np.zeros(3))
         slave.scene.force_xyz = scene_force  # type: ignore[method-assign]
+        del slave.scene.clear_of_objects
         deflection = s.p_W_tip_m - p0
         k_meas = 20.0 / abs(deflection[axis])
         k_pred = 20.0 / abs(np.linalg.solve(K_analytic, f)[axis])

@@ -128,3 +128,35 @@ def test_sensor_reports_the_contact_force_at_rest() -> None:
     assert f_meas == pytest.approx(f_true, abs=0.05)
     # torque about the wrist of a tip force along the tool axis is ~0
     assert np.linalg.norm(s.tau_measured_Nm) < 0.05
+
+
+def test_clear_of_objects_margin_and_entry_face() -> None:
+    """The free-space test behind the slave's one-call ticks: per-axis margin, and never
+    clear while an object holds the face the tip entered by."""
+    sc = _scene(MaterialConfig(law="kv", stiffness=1e4, damping=0.0))
+    assert sc.clear_of_objects(0.0, 0.0, 0.013, 0.002)  # 3 mm above the top
+    assert not sc.clear_of_objects(0.0, 0.0, 0.0115, 0.002)  # 1.5 mm above: within margin
+    assert sc.clear_of_objects(0.5, 0.0, 0.0, 0.002)  # beside the box
+    assert not sc.clear_of_objects(0.0, 0.0, 0.005, 0.002)  # inside
+    sc.force(np.array([0.0, 0.0, 0.009]), np.zeros(3))  # enter through the top face
+    assert sc.contact_object == 0
+    # pressed through the far side (rigid support): outside the box, yet in contact
+    assert not sc.clear_of_objects(0.0, 0.0, -0.02, 0.002)
+    assert sc.force(np.array([0.0, 0.0, -0.02]), np.zeros(3))[2] > 0.0
+
+
+def test_advance_free_relaxes_like_force_out_of_contact() -> None:
+    mat = MaterialConfig(
+        law="zener", stiffness=600.0, maxwell_stiffness_N_per_m=1200.0,
+        maxwell_damping_Ns_per_m=40.0,
+    )  # fmt: skip
+    a, b = _scene(mat), _scene(mat)
+    for sc in (a, b):
+        for _ in range(50):
+            sc.force(np.array([0.0, 0.0, 0.008]), np.zeros(3))
+        sc.force(np.array([0.0, 0.0, 0.05]), np.zeros(3))  # leave
+    for _ in range(7):
+        a.force(np.array([0.0, 0.0, 0.05]), np.zeros(3))
+    b.advance_free(7)
+    assert a._maxwell_s == b._maxwell_s and a._maxwell_s[0] > 0.0
+    assert b.contact_object == -1 and b.penetration_m == 0.0

@@ -327,7 +327,7 @@ def test_structured_adversarial_streams(seed: int, mode: str) -> None:
 
 
 def _check_finite(out: object) -> None:
-    for name, val in vars(out).items():
+    for name, val in out._asdict().items():
         arr = np.asarray(val, dtype=np.float64)
         assert np.all(np.isfinite(arr)), name
 
@@ -342,7 +342,7 @@ def _compare_with_reference(p: F, f: F, cfg: EstimatorConfig) -> int:
     for k in range(p.shape[0]):
         a = fast.update(p[k], f[k])
         b = ref.update(p[k], f[k])
-        for name, va in vars(a).items():
+        for name, va in a._asdict().items():
             vb = getattr(b, name)
             assert va.shape == vb.shape and va.dtype == vb.dtype, (k, name)
             if va.dtype.kind == "f":

@@ -160,3 +160,28 @@ def test_step_fields_hold_and_bad_input() -> None:
     assert np.all(np.isfinite(s.q_rad))
     assert s.p_W_tip_m == pytest.approx(p0 + np.array([0.001, 0.0, 0.0]), abs=1e-5)
     assert s.f_true_N == pytest.approx(np.zeros(3)) and s.contact_object == -1
+
+
+def test_free_space_ticks_in_one_call_match_the_substep_loop() -> None:
+    """A tick clear of every object runs its substeps in one mj_step call; forcing the
+    per-substep loop (zero contact force) instead gives the same arm state, and the servo
+    reference (the actuators' activation) ends each tick on the commanded target."""
+    runs = []
+    for force_loop in (False, True):
+        slave = Teleoperator(SlaveConfig(), np.random.default_rng(3))
+        if force_loop:
+            slave.scene.clear_of_objects = lambda *_a: False  # type: ignore[method-assign]
+        p0, q0 = slave.tip_pose()
+        for k in range(300):
+            v = np.array([0.05, -0.03, 0.02]) * np.sin(k / 40.0)
+            st = slave.step(p0 + 1e-3 * (k / 300.0), q0, v, np.zeros(3))
+        runs.append((st, slave.free_ticks))
+        act = slave.models.mj_data.act[:7]
+        ik = slave._ik
+        target = ik.q_ref_rad + slave._servo._kv_over_kp * ik.qd_ref_rad_per_s
+        assert np.max(np.abs(act - target)) < 1e-12
+    (a, free_a), (b, free_b) = runs
+    assert free_a == 300 and free_b == 0
+    assert np.max(np.abs(a.q_rad - b.q_rad)) < 1e-12
+    assert np.max(np.abs(a.f_measured_N - b.f_measured_N)) < 1e-9
+    assert np.array_equal(a.f_true_N, b.f_true_N)
