@@ -288,19 +288,19 @@ def run_master(opts: NodeOptions) -> int:
     rng_link, rng_op = (np.random.default_rng(s) for s in seeds)
     viz = VizLogger("master", "mmt", opts.recording_id, opts.run_dir, opts.rerun)
     keys: TerminalKeys | None = None
-    keyboard: KeyboardOperator | None = None
-    if opts.operator == "keyboard":
-        keyboard = KeyboardOperator()
-        keys = TerminalKeys(keyboard.on_key)
-    node = MasterNode(scn, rng_op, viz if viz.enabled else None, keyboard)
+    try:  # the recording and the terminal are restored whatever fails from here on
+        keyboard: KeyboardOperator | None = None
+        if opts.operator == "keyboard":
+            keyboard = KeyboardOperator()
+            keys = TerminalKeys(keyboard.on_key)
+        node = MasterNode(scn, rng_op, viz if viz.enabled else None, keyboard)
 
-    def finish(res: LoopResult) -> None:
-        res.extra["rejected_messages"] = node.rejected
-        res.extra["brake_ticks"] = node.brake_ticks
-        res.extra["peer_restarts"] = node.peer_restarts
-        res.rejected += node.rejected
+        def finish(res: LoopResult) -> None:
+            res.extra["rejected_messages"] = node.rejected
+            res.extra["brake_ticks"] = node.brake_ticks
+            res.extra["peer_restarts"] = node.peer_restarts
+            res.rejected += node.rejected
 
-    try:
         if keys is not None:
             keys.start()
         return run_node_loop(opts, node, viz, rng_link, finish)

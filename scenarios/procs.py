@@ -11,13 +11,24 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.link import free_tcp_port as _free_tcp_port
 
-__all__ = ["NodeProcess", "ProcResult", "free_tcp_port", "stop_all", "wait_all"]
+__all__ = ["Cancel", "NodeProcess", "ProcResult", "free_tcp_port", "stop_all", "wait_all"]
+
+
+class Cancel(threading.Event):
+    """A stop request shared across threads (``reason``: "SIGINT", "SIGTERM", ...)."""
+
+    reason = "SIGINT"
+
+    def request(self, reason: str) -> None:
+        self.reason = reason
+        self.set()
 
 
 def free_tcp_port() -> int:
@@ -146,13 +157,15 @@ def wait_all(
     timeout_s: float,
     poll_s: float = 0.05,
     survivor_grace_s: float = 0.0,
+    cancel: Cancel | None = None,
 ) -> str | None:
     """Wait until all nodes end; stop the rest as soon as one fails or on timeout.
 
     Returns None when every node finished with code 0, else a one-line reason.
     ``survivor_grace_s``: after a failure, the survivors run on this long before they are
     stopped (unless they end by themselves). KeyboardInterrupt is passed on after the
-    nodes are stopped.
+    nodes are stopped; a set ``cancel`` (another thread's Ctrl-C, e.g. ``mmt sweep``)
+    counts as one.
     """
     deadline = time.monotonic() + timeout_s
     reason: str | None = None
@@ -171,6 +184,8 @@ def wait_all(
             if time.monotonic() > deadline:
                 reason = f"timeout after {timeout_s:.0f} s"
                 break
+            if cancel is not None and cancel.is_set():
+                raise KeyboardInterrupt(cancel.reason)
             time.sleep(poll_s)
     except KeyboardInterrupt:
         stop_all(nodes)

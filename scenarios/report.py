@@ -231,7 +231,7 @@ def write_report(
             "m2s": (node_s.get("delay_in_ms") or {}).get("median_ms"),
             "s2m": (node_m.get("delay_in_ms") or {}).get("median_ms"),
         },
-        "outcome": "completed" if not failure else "failed",
+        "outcome": _outcome(failure, bool(status.get("interrupted"))),
         "failure": failure,
         "stable": False,
         "contacts": [],
@@ -280,10 +280,17 @@ def write_report(
         )
     else:
         rep["failure"] = failure or "no telemetry was written"
-        rep["outcome"] = "failed"
+        rep["outcome"] = _outcome(rep["failure"], bool(status.get("interrupted")))
     (run_dir / "report.json").write_text(json.dumps(rep, indent=2, default=_json_default))
     (run_dir / "report.md").write_text(_markdown(rep))
     return rep
+
+
+def _outcome(failure: str | None, interrupted: bool) -> str:
+    """completed | interrupted (Ctrl-C, SIGTERM: stopped on request) | failed."""
+    if not failure:
+        return "completed"
+    return "interrupted" if interrupted else "failed"
 
 
 def _json_default(o: Any) -> Any:

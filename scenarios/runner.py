@@ -29,7 +29,7 @@ from common.configio import to_dict
 from common.errors import ConfigError
 from common.viz import find_rerun_binary, has_display, parse_rerun_arg
 from scenarios.config import ScenarioConfig, parse_delay_arg
-from scenarios.procs import NodeProcess, free_tcp_port, wait_all
+from scenarios.procs import Cancel, NodeProcess, free_tcp_port, wait_all
 from scenarios.registry import resolve_scenario
 
 __all__ = ["RunOutcome", "run_from_args", "run_scenario"]
@@ -163,8 +163,11 @@ def run_scenario(
     quiet: bool = False,
     timeout_s: float | None = None,
     extra_node_args: dict[str, list[str]] | None = None,
+    cancel: Cancel | None = None,
 ) -> RunOutcome:
-    """Run ``scn`` with both nodes as processes; always leaves a complete run folder."""
+    """Run ``scn`` with both nodes as processes; always leaves a complete run folder.
+
+    ``cancel`` (set by another thread) stops the run like Ctrl-C, report included."""
     from scenarios.report import write_report
 
     rr_cfg = parse_rerun_arg(rerun)  # validates before anything is written
@@ -222,7 +225,7 @@ def run_scenario(
         # realtime: let the survivor of a crash run on a moment (its telemetry then shows
         # the hold / fade-out and the "peer gone" detection) before it is stopped
         grace = SURVIVOR_GRACE_S if clock == "realtime" else 0.0
-        failure = wait_all([slave, master], budget, survivor_grace_s=grace)
+        failure = wait_all([slave, master], budget, survivor_grace_s=grace, cancel=cancel)
     except KeyboardInterrupt as err:
         interrupted = True
         sig = str(err)

@@ -15,12 +15,13 @@ import json
 import math
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 from common.errors import ConfigError
 from scenarios.config import ScenarioConfig, SweepConfig
+from scenarios.procs import Cancel
 from scenarios.registry import resolve_scenario
 from scenarios.runner import run_scenario
 
@@ -72,29 +73,58 @@ def _progress(done: int, total: int, t0: float) -> None:
 
 
 def run_sweep(
-    scn: ScenarioConfig, out_dir: Path, jobs: int = 1, rerun: list[str] | None = None
+    scn: ScenarioConfig,
+    out_dir: Path,
+    jobs: int = 1,
+    rerun: list[str] | None = None,
+    cancel: Cancel | None = None,
 ) -> dict[str, Any]:
-    """Run the grid; write sweep.json / sweep.md / plots into ``out_dir``."""
+    """Run the grid; write sweep.json / sweep.md / plots into ``out_dir``.
+
+    Ctrl-C or SIGTERM (a KeyboardInterrupt in this thread) or a set ``cancel``: the running
+    points are stopped (each still writes its run folder and report), the points not yet
+    started are skipped, and sweep.json / sweep.md are written with the points done so far
+    and ``"interrupted"`` set; the result is returned (not raised).
+    """
     grid = scn.sweep or SweepConfig()
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(c, rtt) for c in grid.controllers for rtt in grid.round_trip_delays_ms]
     t0 = time.monotonic()
     points: list[dict[str, Any]] = []
+    stop = cancel if cancel is not None else Cancel()
 
-    def one(task: tuple[str, float]) -> dict[str, Any]:
+    def one(task: tuple[str, float]) -> dict[str, Any] | None:
+        if stop.is_set():
+            return None
         controller, rtt = task
         s = scn.with_overrides(controller=controller, delay_ms=(rtt / 2, rtt / 2))
         run_dir = out_dir / f"{controller}_{round(rtt):05d}ms"
         outcome = run_scenario(
-            s, run_dir=run_dir, clock="lockstep", rerun=rerun or ["save"], quiet=True
+            s, run_dir=run_dir, clock="lockstep", rerun=rerun or ["save"], quiet=True, cancel=stop
         )
         return _point(rtt, controller, outcome.report, run_dir)
 
     _progress(0, len(tasks), t0)
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        for p in pool.map(one, tasks):
-            points.append(p)
+    pool = ThreadPoolExecutor(max_workers=max(1, jobs))
+    futures = [pool.submit(one, t) for t in tasks]
+    try:
+        for fut in as_completed(futures):
+            p = fut.result()
+            if p is not None:
+                points.append(p)
             _progress(len(points), len(tasks), t0)
+    except KeyboardInterrupt as err:
+        stop.request(str(err) or "SIGINT")
+    finally:
+        if stop.is_set():
+            for fut in futures:
+                fut.cancel()
+        pool.shutdown(wait=True)  # the running points stop within a few seconds
+    if stop.is_set():  # collect the points stopped mid-run (their reports say interrupted)
+        points = [p for f in futures if not f.cancelled() and (p := f.result()) is not None]
+        sys.stdout.write("\n")
+    order = {t: i for i, t in enumerate(tasks)}
+    points.sort(key=lambda p: order[(p["controller"], p["round_trip_ms"])])
     wall = time.monotonic() - t0
     limits = {
         c: stability_limit_ms([p for p in points if p["controller"] == c]) for c in grid.controllers
@@ -106,6 +136,8 @@ def run_sweep(
             c: (None if v is None else ("inf" if math.isinf(v) else v)) for c, v in limits.items()
         },
         "wall_s": wall,
+        "interrupted": stop.reason if stop.is_set() else None,
+        "points_planned": len(tasks),
     }
     (out_dir / "sweep.json").write_text(json.dumps(result, indent=2))
     (out_dir / "sweep.md").write_text(_markdown(result))
@@ -143,6 +175,13 @@ def _markdown(res: dict[str, Any]) -> str:
     for c, v in res["stability_limit_round_trip_ms"].items():
         lines.append(f"- {c}: {v if v is not None else 'unstable at the smallest delay'} ms")
     lines += ["", f"Wall time: {res['wall_s']:.1f} s", ""]
+    if res.get("interrupted"):
+        lines += [
+            f"**Interrupted ({res['interrupted']})**: {len(res['points'])} of"
+            f" {res['points_planned']} points ran (those stopped mid-run are marked by their"
+            " outcome); the stability limits cover only these.",
+            "",
+        ]
     return "\n".join(lines)
 
 
@@ -182,8 +221,18 @@ def sweep_from_args(args: argparse.Namespace) -> int:
     scn = resolve_scenario(args.scenario)
     if args.jobs < 1:
         raise ConfigError(f"--jobs: must be >= 1, got {args.jobs}")
+    from mmt.nodes import install_signal_handlers
+
+    install_signal_handlers()  # SIGTERM / SIGHUP: stop the points and write, like Ctrl-C
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{stamp}-sweep-{scn.name}"
     res = run_sweep(scn, out, jobs=args.jobs)
     print((out / "sweep.md").read_text())
+    if res["interrupted"]:
+        print(
+            f"sweep interrupted ({res['interrupted']}): {len(res['points'])} of"
+            f" {res['points_planned']} points; results so far in {out}",
+            file=sys.stderr,
+        )
+        return 130
     return 0 if all(p["outcome"] == "completed" for p in res["points"]) else 1

@@ -312,21 +312,24 @@ def run_slave(opts: NodeOptions) -> int:
     seeds = np.random.SeedSequence([scn.seed, 2]).spawn(2)
     rng_link, rng_sensor = (np.random.default_rng(s) for s in seeds)
     viz = VizLogger("slave", "mmt", opts.recording_id, opts.run_dir, opts.rerun)
-    node = SlaveNode(scn, rng_sensor, viz if viz.enabled else None)
-    if viz.enabled:
-        viz.log_static_scene(scene_boxes(scn))
-        viz.log_robot_urdf()
+    try:  # the recording is closed whatever fails from here on (model build included)
+        node = SlaveNode(scn, rng_sensor, viz if viz.enabled else None)
+        if viz.enabled:
+            viz.log_static_scene(scene_boxes(scn))
+            viz.log_robot_urdf()
 
-    def finish(res: LoopResult) -> None:
-        res.extra["rejected_messages"] = node.rejected
-        res.extra["hold_ticks"] = node.hold_ticks
-        res.extra["guard_clamped_ticks"] = node.guard.clamped_ticks
-        res.extra["reengage_ticks"] = node.reengage_ticks
-        res.extra["peer_restarts"] = node.peer_restarts
-        res.rejected += node.rejected
-        res.extra["servo_stiffness_N_per_m"] = np.diag(node.tele.servo_stiffness_N_per_m()).tolist()
+        def finish(res: LoopResult) -> None:
+            res.extra["rejected_messages"] = node.rejected
+            res.extra["hold_ticks"] = node.hold_ticks
+            res.extra["guard_clamped_ticks"] = node.guard.clamped_ticks
+            res.extra["reengage_ticks"] = node.reengage_ticks
+            res.extra["peer_restarts"] = node.peer_restarts
+            res.extra["free_ticks"] = node.tele.free_ticks
+            res.rejected += node.rejected
+            res.extra["servo_stiffness_N_per_m"] = np.diag(
+                node.tele.servo_stiffness_N_per_m()
+            ).tolist()
 
-    try:
         return run_node_loop(opts, node, viz, rng_link, finish)
     finally:
         viz.close()

@@ -110,6 +110,25 @@ def _mmt_run(scn: Path, out: Path, *extra: str) -> subprocess.Popen[bytes]:
     )
 
 
+def _kill_run(proc: subprocess.Popen[bytes], out: Path) -> None:
+    """After a failed wait: SIGKILL ``mmt run`` and its nodes (their own sessions: killing the
+    parent alone would leave them running), by the pids it wrote to ``pids.json``."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    for pids_file in [out / "pids.json", *out.glob("*/pids.json")]:
+        try:
+            pids = json.loads(pids_file.read_text())
+        except (OSError, ValueError):
+            continue
+        for pid in pids.values():
+            if pid:
+                try:
+                    os.kill(int(pid), signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+
+
 def _wait_text(path: Path, text: str, timeout_s: float) -> None:
     assert fm.wait_for_log(path, text, timeout_s), f"{text!r} not in {path}"
 
@@ -149,9 +168,7 @@ def test_mmt_run_reports_killed_slave(tmp_path: Path) -> None:
         os.kill(int(pids["slave"]), signal.SIGKILL)
         stdout, _ = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        _kill_run(proc, out)
     assert proc.returncode == 1, stdout.decode()[-2000:]
     status = json.loads((out / "status.json").read_text())
     assert "slave: killed (SIGKILL)" in status["failure"]
@@ -184,9 +201,7 @@ def test_mmt_run_interrupted_keeps_data(tmp_path: Path, sig: int) -> None:
         proc.send_signal(sig)
         stdout, _ = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        _kill_run(proc, out)
     text = stdout.decode()
     assert proc.returncode in (1, 130), text[-2000:]
     assert "Traceback" not in text
@@ -206,3 +221,52 @@ def test_mmt_run_interrupted_keeps_data(tmp_path: Path, sig: int) -> None:
     if (out / "recording.rrd").exists():
         _check_rrd(out / "recording.rrd")
     assert not math.isnan(float(json.loads((out / "report.json").read_text())["timing"]["wall_s"]))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_mmt_sweep_sigterm_stops_points_and_writes_results(tmp_path: Path) -> None:
+    """SIGTERM of ``mmt sweep``: the running point stops (its run folder and report say so),
+    the rest is skipped, sweep.json/md say interrupted, exit 130, no node left running."""
+    scn = tmp_path / "sw.toml"
+    scn.write_text(
+        fm.scenario_toml("interrupt_sweep", hold_s=20.0)
+        + '\n[sweep]\nround_trip_delays_ms = [0.0, 10.0, 20.0]\ncontrollers = ["mmt"]\n'
+    )
+    out = tmp_path / "sweep"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), RERUN_ANALYTICS="false")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mmt.cli", "sweep", str(scn), "--out", str(out), "--jobs", "1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        cwd=str(ROOT),
+    )
+    first = out / "mmt_00000ms"
+    try:
+        _wait_checkpoints(first, 120)  # the first point is running
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        _kill_run(proc, out)
+    err = stderr.decode()
+    assert proc.returncode == 130, (stdout.decode()[-1500:], err[-1500:])
+    assert "Traceback" not in err and "sweep interrupted (SIGTERM): 1 of 3 points" in err
+    res = json.loads((out / "sweep.json").read_text())
+    assert res["interrupted"] == "SIGTERM" and res["points_planned"] == 3
+    assert [p["round_trip_ms"] for p in res["points"]] == [0.0]
+    assert res["points"][0]["outcome"] == "interrupted"
+    assert "Interrupted (SIGTERM)" in (out / "sweep.md").read_text()
+    status = json.loads((first / "status.json").read_text())
+    assert status["interrupted"] and "SIGTERM" in status["failure"]
+    assert (first / "report.json").is_file()
+    assert not (out / "mmt_00010ms").exists()  # never started
+    pids = json.loads((first / "pids.json").read_text())
+    assert not any(_alive(int(pid)) for pid in pids.values() if pid)
