@@ -90,12 +90,9 @@ def test_master_killed_slave_holds_and_master_rejoins(matrix: dict[str, fm.Figur
     assert f.drift_mm < 0.5 and f.hold_f_N < 30.0, f  # the slave's hold while alone
     assert f.resumed, f  # the new master handshakes with the running slave
     assert not any("did not report" in n for n in f.notes), f
-    if not f.stable:
-        # Known open problem (issue 8 note): the restarted master runs its script from the
-        # start pose while the slave still presses on the plate; in about 1 run in 4 the
-        # slave's estimator mis-identifies that contact, the new master's VE bounces and
-        # the slave's force spikes past the 80 N limit once it follows again.
-        pytest.xfail(f"restarted master: slave force above the limit ({f.notes})")
+    # the restarted master starts at the slave's measured pose (it joined a slave that ran
+    # ahead of it), so it does not drag the pressing slave back to the script's start
+    assert f.stable, f
 
 
 # ------------------------------------------------------------------- mmt run under faults
