@@ -176,6 +176,11 @@ def evaluate_run(
         hm = np.asarray(hold_mask[:n], dtype=bool)
         hold_s[d_ticks:] = hm[: n - d_ticks] if d_ticks < n else False
     in_contact = np.asarray(slave["contact_object"][:n]) >= 0
+    # the slave's hold rows at least `settle` after their hold began
+    run_start = np.maximum.accumulate(
+        np.where(hold_s & ~np.r_[False, hold_s[:-1]], np.arange(n), 0)
+    )
+    hold_settled = hold_s & (np.arange(n) - run_start >= settle)
 
     def stab_of(rows: NDArray[np.int64], axis: int) -> Any:
         return stability_report(
@@ -213,8 +218,8 @@ def evaluate_run(
         # steady window: the slave-side hold inside this contact, after settling;
         # master force vs the slave force d_m2s later (same pose)
         rows = np.arange(s0 + settle, s1)
-        if hold_mask is not None:
-            rows = rows[hold_s[rows]]
+        if hold_mask is not None:  # and `settle` into the hold too (as for the holds below)
+            rows = rows[hold_settled[rows]]
         else:
             dur = s1 - s0
             rows = np.arange(s0 + max(round(1.0 / dt_s), int(0.4 * dur)), s1 - round(0.3 / dt_s))

@@ -121,6 +121,7 @@ class SlaveNode:
         self.reengage_ticks = 0
         self.peer_restarts = 0
         self._newest_tick = -1
+        self._cmd_rx_k = 0  # tick at which the newest command arrived
         self._tgt_q: np.ndarray | None = None
 
     def on_peer_restart(self) -> None:
@@ -158,6 +159,8 @@ class SlaveNode:
         for m in messages:
             if isinstance(m, PoseCommand):
                 if m.tick >= self._newest_tick:  # newest wins (reordering)
+                    if m.tick > self._newest_tick:
+                        self._cmd_rx_k = k
                     self.cmd, self._newest_tick = m, m.tick
             elif not isinstance(m, Heartbeat):
                 self.rejected += 1
@@ -184,8 +187,10 @@ class SlaveNode:
             c = self.cmd
             # between commands (jitter, loss) follow the last one's velocity for up to
             # EXTRAPOLATE_S instead of standing still and then jumping: no jerks that the
-            # wrist sensor would see as inertial force
-            age_s = min((k - c.tick) * self.dt_s, EXTRAPOLATE_S)
+            # wrist sensor would see as inertial force. The gap counts from the command's
+            # arrival: a constant delay is not predicted away (the command is tracked as
+            # the master sent it, d ticks late)
+            age_s = min((k - self._cmd_rx_k) * self.dt_s, EXTRAPOLATE_S)
             p_des = c.p_W_tip_m + c.v_W_tip_m_per_s * age_s if age_s > 0 else c.p_W_tip_m
             v_des = c.v_W_tip_m_per_s
             if prev is not None:  # first contact under delay: see slave/contact_guard.py
