@@ -37,6 +37,7 @@ __all__ = [
     "hc_output",
     "hc_params_to_theta",
     "hc_regressor",
+    "hc_series_equivalent",
     "hc_theta_to_params",
     "kv_force_N",
     "kv_regressor",
@@ -131,3 +132,30 @@ def hc_params_to_theta(
     n = np.asarray(exponent, dtype=np.float64)
     k, b, n = np.broadcast_arrays(k, b, n)
     return np.stack([np.log(k), b / k, n], axis=-1)
+
+
+def hc_series_equivalent(
+    stiffness: float,
+    exponent: float,
+    mount_stiffness_N_per_m: float,
+    f_min_N: float,
+    f_max_N: float,
+    n_points: int = 200,
+) -> tuple[float, float]:
+    """The static Hunt–Crossley law (K', n') that the tool's kinematics see when the object
+    ``f = K δₒⁿ`` sits in series with a linear mount ``k_r`` they do not measure.
+
+    The measured penetration is ``δ = δₒ + f/k_r = (f/K)^(1/n) + f/k_r``, which is not a
+    power law; (K', n') is its least-squares fit ``ln f = ln K' + n' ln δ`` over
+    ``f ∈ [f_min_N, f_max_N]`` (the force range a contact actually used). ``k_r = 0`` means
+    a rigid mount: (K, n) itself. The KV counterpart is exact: ``K k_r / (K + k_r)``.
+    """
+    if mount_stiffness_N_per_m <= 0.0:
+        return float(stiffness), float(exponent)
+    if not 0.0 < f_min_N < f_max_N:
+        raise ValueError("hc_series_equivalent: need 0 < f_min_N < f_max_N")
+    f = np.linspace(f_min_N, f_max_N, n_points)
+    delta = (f / stiffness) ** (1.0 / exponent) + f / mount_stiffness_N_per_m
+    A = np.stack([np.ones_like(delta), np.log(delta)], axis=1)
+    (ln_k, n), *_ = np.linalg.lstsq(A, np.log(f), rcond=None)
+    return float(np.exp(ln_k)), float(n)

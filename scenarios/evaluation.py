@@ -7,11 +7,18 @@ Definitions (also in scenarios/README.md):
   Its *axis* is the one carrying the largest mean |true force|.
 - **NRMSE** (paper sec. V-B): ``sqrt(mean((f − f̂)²)) / (f_max − f_min)`` of the slave's
   measured force against the estimator's selected-model prediction along the axis,
-  over the segment.
+  over the segment. **NRMSE vs truth**: the same with the simulated true contact force
+  (no sensor noise, no inertia) in place of the measured one.
+- **Truth (series)**: what the kinematics can identify, since the tool mount ``k_r`` is in
+  series and unmeasured: KV ``K k_r/(K + k_r)`` (exact); HC the power law fitted to
+  ``δ = (f/K)^(1/n) + f/k_r`` over 5–100 % of the contact's peak true force
+  (:func:`common.models.hc_series_equivalent`). ``estimate_error``: K in %, n absolute.
 - **Convergence time**: time after onset from which the selected model's K (and n for
   HC) stays within 5 % of its end-of-contact value (:func:`common.metrics`).
-- **Steady-state force error master vs slave**: over the steady window (from
-  ``max(1 s, 40 %)`` into the contact until 0.3 s before it ends), the RMS of
+- **Steady-state force error master vs slave**: over the operator's holds inside the
+  contact, from ``settle`` (0.3 s plus the round trip) after both the hold's and the
+  contact's start (without a script: from ``max(1 s, 40 %)`` into the contact until 0.3 s
+  before it ends), the RMS of
   ``f_rendered,master(t) − f_measured,slave(t + d_m2s)`` divided by the mean |measured
   force|, in %. The shift by the master→slave delay compares the force the master
   rendered for a pose with the force the slave measured at that same pose.
@@ -33,7 +40,7 @@ from numpy.typing import NDArray
 
 from common.configio import require_positive
 from common.metrics import convergence_time_s, nrmse
-from common.models import MODEL_HC, MODEL_KV
+from common.models import MODEL_HC, MODEL_KV, hc_series_equivalent
 from common.stability import stability_report
 
 FloatArray = NDArray[np.float64]
@@ -137,6 +144,36 @@ def _theta_to_params(model: int, theta_kv: FloatArray, theta_hc: FloatArray) -> 
     return {"K": float(theta_kv[0]), "B": float(theta_kv[1]), "n": 1.0}
 
 
+def _truth_series(truth: dict[str, Any], f_abs_N: FloatArray) -> dict[str, float] | None:
+    """What the kinematics can identify: KV's exact series stiffness, or the HC law fitted
+    to the material in series with the mount over this contact's force range."""
+    law = truth.get("law")
+    if law == "kv" and "K_series" in truth:
+        return {"K": float(truth["K_series"]), "n": 1.0}
+    if law == "hc" and f_abs_N.size:
+        f_max = float(np.max(f_abs_N))
+        if f_max <= 0.0:
+            return None
+        k, n = hc_series_equivalent(
+            float(truth["K"]), float(truth["n"]), float(truth.get("mount_N_per_m", 0.0)),
+            0.05 * f_max, f_max,
+        )  # fmt: skip
+        return {"K": k, "n": n}
+    return None
+
+
+def _estimate_error(
+    est: dict[str, float], truth: dict[str, float] | None
+) -> dict[str, float] | None:
+    """K error (%) and n error (absolute) of the estimate against the series truth."""
+    if truth is None or "K" not in est:
+        return None
+    out = {"K_pct": (est["K"] / truth["K"] - 1.0) * 100.0}
+    if "n" in est:
+        out["n_abs"] = est["n"] - truth["n"]
+    return out
+
+
 def _shift(rows: int, n: int) -> NDArray[np.int64]:
     return np.clip(np.arange(n) + rows, 0, n - 1)
 
@@ -215,6 +252,7 @@ def evaluate_run(
         conv = convergence_time_s(t[: last + 1 - s0], np.stack(trajs, axis=1), float(t[0]), 0.05)
         fm = f_meas[s0:s1, a]
         err_nrmse = nrmse(fm, f_pred[s0:s1, a]) * 100.0
+        err_truth = nrmse(f_true[s0:s1, a], f_pred[s0:s1, a]) * 100.0
         # steady window: the slave-side hold inside this contact, after settling;
         # master force vs the slave force d_m2s later (same pose)
         rows = np.arange(s0 + settle, s1)
@@ -237,6 +275,7 @@ def evaluate_run(
         stab_rows = rows if rows.size >= round(0.2 / dt_s) else np.arange(s0, s1)
         stab = stab_of(stab_rows, a)
         info = objects[seg.object_index] if seg.object_index < len(objects) else {}
+        truth_series = _truth_series(info.get("truth", {}), np.abs(f_true[s0:s1, a]))
         contacts.append(
             {
                 "object": info.get("name", f"object{seg.object_index}"),
@@ -244,8 +283,11 @@ def evaluate_run(
                 "model": MODEL_NAMES.get(model_code),
                 "stable": bool(stab.stable),
                 "truth": info.get("truth", {}),
+                "truth_series": truth_series,
                 "estimate": est,
+                "estimate_error": _estimate_error(est, truth_series),
                 "nrmse_pct": _finite_or_none(err_nrmse),
+                "nrmse_truth_pct": _finite_or_none(err_truth),
                 "convergence_s": _finite_or_none(conv),
                 "force_error_ss_pct": _finite_or_none(ss_err),
                 "onset_force_peak_N": onset_peak,

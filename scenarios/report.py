@@ -33,6 +33,7 @@ def object_truths(scn: ScenarioConfig) -> list[dict[str, Any]]:
         truth: dict[str, Any] = {"law": mat.law, "K": mat.stiffness, "B": mat.damping}
         if mat.law == "hc":
             truth["n"] = mat.exponent
+            truth["mount_N_per_m"] = k_r  # the evaluation fits the series law per contact
             if k_r > 0:
                 truth["note"] = (
                     f"the material's law; the estimator sees it in series with the tool "
@@ -110,20 +111,27 @@ def _markdown(rep: dict[str, Any]) -> str:
             )
     if rep["contacts"]:
         lines += [
-            "| object | axis | model | K est | K truth | n est | NRMSE % | conv. s |"
-            " force err ss % | onset peak N | stable |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            "| object | axis | model | K est | K truth (series) | n est | n truth (series) |"
+            " NRMSE % | NRMSE vs truth % | conv. s | force err ss % | onset peak N | stable |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for c in rep["contacts"]:
-            t = c["truth"]
-            k_truth = t.get("K_series", t.get("K"))
+            ts = c.get("truth_series") or {}
             e = c["estimate"]
             lines.append(
                 f"| {c['object']} | {c['axis']} | {c['model']} | {_fmt(e.get('K'))} |"
-                f" {_fmt(k_truth)} | {_fmt(e.get('n'), 3)} | {_fmt(c['nrmse_pct'])} |"
+                f" {_fmt(ts.get('K'))} | {_fmt(e.get('n'), 3)} | {_fmt(ts.get('n'), 3)} |"
+                f" {_fmt(c['nrmse_pct'])} | {_fmt(c.get('nrmse_truth_pct'))} |"
                 f" {_fmt(c['convergence_s'])} | {_fmt(c['force_error_ss_pct'])} |"
                 f" {_fmt(c['onset_force_peak_N'])} | {c['stable']} |"
             )
+        lines += [
+            "",
+            "K / n truth (series): what the kinematics can identify, the material in series"
+            " with the unmeasured tool mount (KV exact; HC fitted over the contact's force"
+            " range). NRMSE: the estimate's force prediction against the measured force (the"
+            " paper's); vs truth: against the simulated true contact force.",
+        ]
     else:
         lines.append("No contact with any object.")
     lines.append("")
@@ -170,7 +178,7 @@ def _plots(
             axes[1].plot(ts, th_kv[:, 1], label="B_kv [Ns/m]")
             axes[2].plot(ts, slave["est_model"][i0:i1, a], label="model (1 KV, 2 HC)")
         truth = c["truth"]
-        k_truth = truth.get("K_series", truth.get("K"))
+        k_truth = (c.get("truth_series") or {}).get("K")
         if k_truth is not None and c["model"] == ("hc" if truth.get("law") == "hc" else "kv"):
             axes[0].axhline(k_truth, color="k", ls="--", lw=0.8, label="truth")
         for ax in axes:

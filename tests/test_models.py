@@ -55,3 +55,19 @@ def test_log_never_of_nonpositive() -> None:
     phi = hc_regressor(np.array([0.0, -1.0]), np.array([0.0, 0.0]))
     assert np.all(np.isfinite(phi))
     assert np.all(np.isfinite(hc_output(np.array([0.0, -3.0]))))
+
+
+def test_hc_series_equivalent() -> None:
+    """The law the kinematics see through an unmeasured linear mount k_r in series."""
+    from common.models import hc_series_equivalent
+
+    assert hc_series_equivalent(8000.0, 1.4, 0.0, 0.5, 8.0) == (8000.0, 1.4)  # rigid
+    # two linear springs in series are a linear spring: exact K k_r / (K + k_r), n = 1
+    k, n = hc_series_equivalent(1e5, 1.0, 2e4, 0.5, 10.0)
+    assert abs(k - 1e5 * 2e4 / 1.2e5) < 1e-6 * k and abs(n - 1.0) < 1e-9
+    # silicone: softer and flatter than the material alone, and the fit reproduces δ(f)
+    k, n = hc_series_equivalent(8000.0, 1.4, 2e4, 0.4, 8.0)
+    assert k < 8000.0 and n < 1.4
+    f = np.linspace(0.4, 8.0, 50)
+    delta = (f / 8000.0) ** (1 / 1.4) + f / 2e4
+    assert np.max(np.abs(k * delta**n / f - 1.0)) < 0.02

@@ -70,6 +70,18 @@ def test_paper_session_mmt_reproduces_and_beats_the_paper(paper_session: dict[st
     assert abs(plate["estimate"]["K"] - k_series) / k_series <= 0.05
 
 
+def test_paper_session_parameters_match_the_simulated_truth(paper_session: dict[str, Any]) -> None:
+    """Estimates against what the kinematics can identify (series truth, see evaluation)."""
+    plate = _contact(paper_session, "steel_plate")
+    cube = _contact(paper_session, "silicone_cube")
+    assert abs(plate["estimate_error"]["K_pct"]) <= 1.0
+    # HC: K and n trade off (K δⁿ at δ ≈ 7 mm: Δn = 0.02 moves K by ≈ 10 %)
+    assert abs(cube["estimate_error"]["n_abs"]) <= 0.03
+    assert abs(cube["estimate_error"]["K_pct"]) <= 10.0
+    # the predicted force against the true one (the paper can only use the measured one)
+    assert plate["nrmse_truth_pct"] <= 1.0 and cube["nrmse_truth_pct"] <= 1.0
+
+
 def test_paper_session_run_folder_is_complete(paper_session: dict[str, Any]) -> None:
     assert paper_session["outcome"] == "completed"
     plots = paper_session["plots"]
