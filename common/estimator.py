@@ -415,6 +415,7 @@ class HybridEstimator:
         self._buf_tick = array("q", [-(10**12)]) * self._buf_len
         self._nan_in = [math.nan] * self.n_axes
         zero = [0.0] * self.n_axes
+        self._quiet_out: EstimatorOutput | None = None
         self._last_out = self._output(zero, zero, zero, zero, zero)
 
     # ------------------------------------------------------------------ tick
@@ -451,14 +452,27 @@ class HybridEstimator:
         fkv_l: list[float] = []
         fhc_l: list[float] = []
         fsel_l: list[float] = []
+        quiet = True  # no axis in contact before or after this tick
         for i, ax in enumerate(self._axes):
+            was = ax.contact
             pr, rt, fk, fh, fs_ = self._tick_axis(i, ax, k, slot, ps[i], fs[i])
+            if was or ax.contact:
+                quiet = False
             pen_l.append(pr)
             rate_l.append(rt)
             fkv_l.append(fk)
             fhc_l.append(fh)
             fsel_l.append(fs_)
-        return self._output(pen_l, rate_l, fkv_l, fhc_l, fsel_l)
+        if not quiet:
+            self._quiet_out = None
+        elif self._quiet_out is not None:
+            # out of contact the output depends only on state that changes in contact:
+            # the previous quiet tick's (read-only) output is this one's, value for value
+            return self._quiet_out
+        out = self._output(pen_l, rate_l, fkv_l, fhc_l, fsel_l)
+        if quiet:
+            self._quiet_out = out
+        return out
 
     def _tick_axis(
         self, i: int, ax: _Axis, k: int, slot: int, p: float, f: float
