@@ -92,3 +92,30 @@ def test_checkpoints_survive_a_kill_and_a_clean_save_removes_them(tmp_path: Path
     assert not list(tmp_path.glob("*.part*"))
     cols = load_telemetry(final)
     assert cols is not None and len(cols["tick"]) == 2500
+
+
+def test_blocks_widening_and_checkpoints_across_block_edges(tmp_path: Path) -> None:
+    """Rows span several preallocated blocks; a column widens like np.stack would; every
+    checkpoint part holds exactly its rows, also across a block edge."""
+    from common.telemetry import CHUNK_ROWS, load_telemetry
+
+    t = Telemetry()
+    n = 2 * CHUNK_ROWS + 123
+    final = tmp_path / "telemetry_x.npz"
+    cut = CHUNK_ROWS - 7  # the first checkpoint ends inside block 0, the next spans blocks
+    for k in range(n):
+        # `level` starts int and gets floats later; `flag` starts bool and gets ints
+        level: float | int = k if k < 10 else k + 0.5
+        flag: bool | int = (k % 2 == 0) if k < 20 else 3
+        t.append(tick=k, level=level, flag=flag, p=np.full(3, float(k)), m=np.eye(2) * k)
+        if k + 1 in (cut, n - 5):
+            t.checkpoint(final)
+    cols = t.columns()
+    assert cols["tick"].dtype == np.int64 and np.array_equal(cols["tick"], np.arange(n))
+    assert cols["level"].dtype == np.float64 and cols["level"][9] == 9 and cols["level"][10] == 10.5
+    assert cols["flag"].dtype == np.int64 and cols["flag"][0] == 1 and cols["flag"][25] == 3
+    assert cols["p"].shape == (n, 3) and cols["p"][n - 1, 2] == n - 1
+    assert cols["m"].shape == (n, 2, 2) and cols["m"][CHUNK_ROWS, 1, 1] == CHUNK_ROWS
+    parts = load_telemetry(final)  # the two parts: rows 0 .. n-6
+    assert parts is not None and np.array_equal(parts["tick"], np.arange(n - 5))
+    assert np.array_equal(parts["p"], cols["p"][: n - 5])
