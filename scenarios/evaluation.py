@@ -23,6 +23,9 @@ Definitions (also in scenarios/README.md):
   force|, in %. The shift by the master→slave delay compares the force the master
   rendered for a pose with the force the slave measured at that same pose.
 - **Onset force peak**: the largest |measured force| in the first 0.5 s of contact.
+  **Force peak** over the whole contact, and **peak over steady**: that peak over the
+  mean |measured force| of the steady window (an overshoot of the slave past what the
+  operator settles on, e.g. while a model learned under delay is still too soft).
 - **Position error**: |p_master(t) − p_slave_tip(t + d_m2s)| over the whole run
   (the slave tracks the pose the master sent ``d_m2s`` earlier).
 - **Stable**: no sustained oscillation of the force on any contact
@@ -272,6 +275,10 @@ def evaluate_run(
             ss_err = float("nan")
         onset_rows = slice(s0, min(s1, s0 + round(0.5 / dt_s)))
         onset_peak = float(np.max(np.abs(f_meas[onset_rows, a])))
+        peak = float(np.max(np.abs(f_meas[s0:s1, a])))
+        steady_mean = (
+            float(np.mean(np.abs(f_meas[rows, a]))) if rows.size >= round(0.2 / dt_s) else math.nan
+        )
         stab_rows = rows if rows.size >= round(0.2 / dt_s) else np.arange(s0, s1)
         stab = stab_of(stab_rows, a)
         info = objects[seg.object_index] if seg.object_index < len(objects) else {}
@@ -291,6 +298,10 @@ def evaluate_run(
                 "convergence_s": _finite_or_none(conv),
                 "force_error_ss_pct": _finite_or_none(ss_err),
                 "onset_force_peak_N": onset_peak,
+                "force_peak_N": peak,
+                "peak_over_steady": _finite_or_none(peak / steady_mean)
+                if steady_mean > 0.0
+                else None,
                 "t_onset_s": float(t[0]),
                 "t_end_s": float(t[-1]),
                 "oscillation_N": float(stab.max_amplitude_N),

@@ -112,8 +112,9 @@ def _markdown(rep: dict[str, Any]) -> str:
     if rep["contacts"]:
         lines += [
             "| object | axis | model | K est | K truth (series) | n est | n truth (series) |"
-            " NRMSE % | NRMSE vs truth % | conv. s | force err ss % | onset peak N | stable |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            " NRMSE % | NRMSE vs truth % | conv. s | force err ss % | onset peak N |"
+            " peak / steady | stable |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for c in rep["contacts"]:
             ts = c.get("truth_series") or {}
@@ -123,7 +124,8 @@ def _markdown(rep: dict[str, Any]) -> str:
                 f" {_fmt(ts.get('K'))} | {_fmt(e.get('n'), 3)} | {_fmt(ts.get('n'), 3)} |"
                 f" {_fmt(c['nrmse_pct'])} | {_fmt(c.get('nrmse_truth_pct'))} |"
                 f" {_fmt(c['convergence_s'])} | {_fmt(c['force_error_ss_pct'])} |"
-                f" {_fmt(c['onset_force_peak_N'])} | {c['stable']} |"
+                f" {_fmt(c['onset_force_peak_N'])} | {_fmt(c.get('peak_over_steady'))} |"
+                f" {c['stable']} |"
             )
         lines += [
             "",

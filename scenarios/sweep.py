@@ -53,6 +53,7 @@ def _point(rtt: float, controller: str, rep: dict[str, Any], run_dir: Path) -> d
         "outcome": rep.get("outcome"),
         "force_error_ss_pct": _worst(contacts, "force_error_ss_pct"),
         "onset_force_peak_N": _worst(contacts, "onset_force_peak_N"),
+        "peak_over_steady": _worst(contacts, "peak_over_steady"),
         "position_error_mm_median": (rep.get("position_error_mm") or {}).get("median"),
         "nrmse_pct": _worst(contacts, "nrmse_pct"),
         "models": [c.get("model") for c in contacts],
@@ -157,13 +158,14 @@ def _markdown(res: dict[str, Any]) -> str:
         f"# Delay sweep: {res['scenario']}",
         "",
         "| controller | round trip ms | stable | force err ss % | onset peak N |"
-        " pos. err median mm | NRMSE % | models | contact |",
-        "|---|---|---|---|---|---|---|---|---|",
+        " peak / steady | pos. err median mm | NRMSE % | models | contact |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for p in sorted(res["points"], key=lambda p: (p["controller"], p["round_trip_ms"])):
         lines.append(
             f"| {p['controller']} | {p['round_trip_ms']:g} | {p['stable']} |"
             f" {_f(p['force_error_ss_pct'])} | {_f(p['onset_force_peak_N'])} |"
+            f" {_f(p.get('peak_over_steady'))} |"
             f" {_f(p['position_error_mm_median'])} | {_f(p['nrmse_pct'])} |"
             f" {','.join(str(m) for m in p['models'])} |"
             f" {'yes' if p.get('contact_made') else 'none (drifted apart)'} |"

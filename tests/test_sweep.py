@@ -55,6 +55,15 @@ def test_mmt_force_error_within_the_jnd_up_to_one_second(sweep: dict[str, Any]) 
             assert p["force_error_ss_pct"] <= 10.0, p
 
 
+def test_mmt_force_overshoot_is_small_up_to_half_a_second(sweep: dict[str, Any]) -> None:
+    """The slave's force peak over a contact stays within 20 % of its steady force up to
+    500 ms round trip (at 1 s the model learned from the guarded first touch is still too
+    soft when the master sinks in: reported, not asserted)."""
+    for p in _points(sweep, "mmt"):
+        if p["round_trip_ms"] <= 500:
+            assert p["peak_over_steady"] is not None and p["peak_over_steady"] <= 1.2, p
+
+
 def test_baseline_stability_limit_is_found_and_reported(sweep: dict[str, Any]) -> None:
     limit = sweep["stability_limit_round_trip_ms"]["admittance_ff"]
     computed = stability_limit_ms(_points(sweep, "admittance_ff"))
