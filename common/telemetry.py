@@ -159,8 +159,8 @@ class Telemetry:
             wide = np.result_type(c.dtype, arr.dtype)
             if wide != c.dtype:
                 c.widen(wide)
-        if arr.dtype == c.dtype:
-            c.fast_type = type(value)
+        if arr.dtype == c.dtype and isinstance(value, _FAST_TYPES):
+            c.fast_type = type(value)  # (lists and tuples always take this checked path)
         c.blocks[b][i] = arr
 
     def columns(self) -> dict[str, np.ndarray]:

@@ -37,6 +37,10 @@ def test_row_mismatch() -> None:
         t.append(a=1)
     with pytest.raises(ValueError, match="shape"):
         t.append(a=1, b=np.zeros(2))
+    t.append(a=1, b=[1.0, 2.0, 3.0])  # a list of the right length is fine ...
+    with pytest.raises(ValueError, match="shape"):
+        t.append(a=1, b=[1.0])  # ... one that numpy would broadcast is not
+    assert len(t) == 2
 
 
 def test_flush_on_sigterm(tmp_path: Path) -> None:
