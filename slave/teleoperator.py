@@ -206,10 +206,10 @@ class Teleoperator:
         """One 1 kHz tick towards the desired tool-tip pose and velocity (world axes)."""
         m = self.models
         mm, d = m.mj_model, m.mj_data
-        p_des = np.asarray(p_W_tip_des_m, dtype=float)
-        quat_des = np.asarray(quat_W_tool_des_wxyz, dtype=float)
-        v_des = np.asarray(v_des_m_per_s, dtype=float)
-        w_des = np.asarray(omega_des_rad_per_s, dtype=float)
+        p_des = np.asarray(p_W_tip_des_m, dtype=float).reshape(3)
+        quat_des = np.asarray(quat_W_tool_des_wxyz, dtype=float).reshape(4)
+        v_des = np.asarray(v_des_m_per_s, dtype=float).reshape(3)
+        w_des = np.asarray(omega_des_rad_per_s, dtype=float).reshape(3)
         # one check for all four: a sum is finite iff every element is (barring overflow of
         # absurd values, which are then treated like non-finite ones: hold)
         if not math.isfinite(
