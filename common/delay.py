@@ -88,6 +88,14 @@ class DelayConfig:
             return math.inf
         return self.loss / (self.loss_burst_mean * (1.0 - self.loss))
 
+    @property
+    def delay_only(self) -> bool:
+        """No jitter, loss, duplicates or cuts: every item is released exactly ``delay_ms``
+        after it was sent (reordering cannot happen)."""
+        return (
+            self.jitter_ms == 0.0 and self.loss == 0.0 and self.duplicate == 0.0 and not self.cuts
+        )
+
     def min_delay_ticks(self, dt_s: float) -> int:
         """The smallest delay in whole ticks (what lockstep uses as ``d_min``)."""
         return _to_ticks(self.delay_ms * 1e-3, dt_s)

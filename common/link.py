@@ -437,13 +437,6 @@ class Peer:
         self.nonce = int.from_bytes(os.urandom(8), "little") >> 1
         self.stats = LinkStats()
         self._line: DelayLine[tuple[float, int, bytes]] = DelayLine(outbound, rng)
-        # lockstep without loss, jitter, duplicates or cuts: the line would only add d_out
-        self._clean_line = (
-            outbound.jitter_ms == 0.0
-            and outbound.loss == 0.0
-            and outbound.duplicate == 0.0
-            and not outbound.cuts
-        )
         self._t0 = time.monotonic()
         self._peer_nonce: int | None = None
         self._lock = threading.Lock()
@@ -657,7 +650,7 @@ class Peer:
             t = tick * dt
             d_out = self.d_out
             new: list[tuple[int, float, bytes]]
-            if self._clean_line:  # no impairment: every message is due d_out ticks later
+            if line.config.delay_only:  # every message is due d_out ticks later
                 new = [(tick + d_out, created, encode(m)) for m in msgs]
                 line.stats.sent += len(new)
             else:

@@ -136,6 +136,10 @@ def _longest_true_run(flags: NDArray[np.bool_]) -> tuple[int, int]:
     return int(starts[j]), int(stops[j])
 
 
+MIN_STEADY_S = 0.2
+"""Steady windows shorter than this give no force error, overshoot ratio or own stability."""
+
+
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -210,6 +214,7 @@ def evaluate_run(
     # steady state begins a round trip after the hold starts (before that the master
     # cannot know what the slave felt) plus settle_s
     settle = round((stab_cfg.settle_s + delay_m2s_s + delay_s2m_s) / dt_s)
+    min_rows = round(MIN_STEADY_S / dt_s)  # shortest steady window that yields a figure
     # the slave holds d_m2s after the master does
     hold_s = np.zeros(n, dtype=bool)
     if hold_mask is not None:
@@ -267,7 +272,7 @@ def evaluate_run(
         rows = rows[rows + d_ticks < n]
         rows_m = rows - d_ticks  # the master's rows whose poses the slave holds at `rows`
         rows_m = rows_m[rows_m >= 0]
-        if rows_m.size >= round(0.2 / dt_s):
+        if rows_m.size >= min_rows:
             fs = f_meas[rows_m + d_ticks, a]
             diff = f_ve[rows_m, a] - fs
             ss_err = float(np.sqrt(np.mean(diff**2)) / max(np.mean(np.abs(fs)), 1e-9) * 100.0)
@@ -276,10 +281,9 @@ def evaluate_run(
         onset_rows = slice(s0, min(s1, s0 + round(0.5 / dt_s)))
         onset_peak = float(np.max(np.abs(f_meas[onset_rows, a])))
         peak = float(np.max(np.abs(f_meas[s0:s1, a])))
-        steady_mean = (
-            float(np.mean(np.abs(f_meas[rows, a]))) if rows.size >= round(0.2 / dt_s) else math.nan
-        )
-        stab_rows = rows if rows.size >= round(0.2 / dt_s) else np.arange(s0, s1)
+        steady = rows.size >= min_rows
+        steady_mean = float(np.mean(np.abs(f_meas[rows, a]))) if steady else math.nan
+        stab_rows = rows if steady else np.arange(s0, s1)
         stab = stab_of(stab_rows, a)
         info = objects[seg.object_index] if seg.object_index < len(objects) else {}
         truth_series = _truth_series(info.get("truth", {}), np.abs(f_true[s0:s1, a]))
@@ -300,7 +304,7 @@ def evaluate_run(
                 "onset_force_peak_N": onset_peak,
                 "force_peak_N": peak,
                 "peak_over_steady": _finite_or_none(peak / steady_mean)
-                if steady_mean > 0.0
+                if steady_mean > 0
                 else None,
                 "t_onset_s": float(t[0]),
                 "t_end_s": float(t[-1]),
@@ -320,7 +324,7 @@ def evaluate_run(
         edges = np.flatnonzero(np.diff(np.concatenate(([0], hold_s.astype(np.int8), [0]))))
         for h0, h1 in zip(edges[::2], edges[1::2], strict=True):
             rows = np.arange(h0 + settle, h1)
-            if rows.size < round(0.2 / dt_s):
+            if rows.size < min_rows:
                 continue
             axis = int(np.argmax(np.abs(f_meas[rows]).mean(axis=0)))
             st = stab_of(rows, axis)

@@ -91,7 +91,6 @@ def run_sweep(
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(c, rtt) for c in grid.controllers for rtt in grid.round_trip_delays_ms]
     t0 = time.monotonic()
-    points: list[dict[str, Any]] = []
     stop = cancel if cancel is not None else Cancel()
 
     def one(task: tuple[str, float]) -> dict[str, Any] | None:
@@ -109,11 +108,9 @@ def run_sweep(
     pool = ThreadPoolExecutor(max_workers=max(1, jobs))
     futures = [pool.submit(one, t) for t in tasks]
     try:
-        for fut in as_completed(futures):
-            p = fut.result()
-            if p is not None:
-                points.append(p)
-            _progress(len(points), len(tasks), t0)
+        for done, fut in enumerate(as_completed(futures), start=1):
+            fut.result()  # a point's error ends the sweep here
+            _progress(done, len(tasks), t0)
     except KeyboardInterrupt as err:
         stop.request(str(err) or "SIGINT")
     finally:
@@ -121,11 +118,10 @@ def run_sweep(
             for fut in futures:
                 fut.cancel()
         pool.shutdown(wait=True)  # the running points stop within a few seconds
-    if stop.is_set():  # collect the points stopped mid-run (their reports say interrupted)
-        points = [p for f in futures if not f.cancelled() and (p := f.result()) is not None]
+    if stop.is_set():
         sys.stdout.write("\n")
-    order = {t: i for i, t in enumerate(tasks)}
-    points.sort(key=lambda p: order[(p["controller"], p["round_trip_ms"])])
+    # in grid order; after a stop, the points that ran (those stopped mid-run included)
+    points = [p for f in futures if not f.cancelled() and (p := f.result()) is not None]
     wall = time.monotonic() - t0
     limits = {
         c: stability_limit_ms([p for p in points if p["controller"] == c]) for c in grid.controllers

@@ -148,3 +148,15 @@ def test_config_refused(data: dict[str, object], key: str) -> None:
 def test_config_from_toml_dict() -> None:
     c = from_dict(DelayConfig, {"delay_ms": 10, "cuts": [[1, 2]], "jitter": "normal"})
     assert c.cuts == ((1.0, 2.0),) and c.delay_ms == 10.0
+
+
+def test_delay_only_names_a_pure_delay() -> None:
+    assert DelayConfig(delay_ms=25.0).delay_only and DelayConfig().delay_only
+    assert DelayConfig(delay_ms=25.0, reorder=True).delay_only  # nothing to reorder
+    for impaired in (
+        DelayConfig(jitter_ms=1.0),
+        DelayConfig(loss=0.1),
+        DelayConfig(duplicate=0.1),
+        DelayConfig(cuts=((1.0, 2.0),)),
+    ):
+        assert not impaired.delay_only, impaired
