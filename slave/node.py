@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from common.estimator import EstimatorOutput
 from common.messages import EnvironmentEstimate, Heartbeat, Message, PoseCommand
 from common.node import LoopResult
 from common.viz import Box, VizLogger
@@ -30,6 +31,7 @@ __all__ = [
     "REENGAGE_SPEED_M_PER_S",
     "SlaveNode",
     "approach",
+    "estimate_message",
     "run_slave",
     "scene_boxes",
 ]
@@ -75,6 +77,25 @@ def approach(
 EXTRAPOLATE_S = 0.05
 
 _MATERIAL_COLORS = {"kv": (150, 160, 175), "hc": (240, 170, 60), "zener": (120, 200, 140)}
+
+
+def estimate_message(
+    seq: int, tick: int, t_s: float, e: EstimatorOutput, **optional: Any
+) -> EnvironmentEstimate:
+    """The EnvironmentEstimate of one estimator output; ``optional``: the message's
+    optional fields (measured wrench, tip pose)."""
+    return EnvironmentEstimate(
+        seq=seq,
+        tick=tick,
+        t_s=t_s,
+        model=e.model,
+        theta_kv=e.theta_kv,
+        theta_hc=e.theta_hc,
+        contact=e.contact,
+        origin_m=e.origin_m,
+        direction=e.direction,
+        **optional,
+    )
 
 
 def scene_boxes(scn: ScenarioConfig) -> list[Box]:
@@ -210,16 +231,11 @@ class SlaveNode:
             f_lp, tau_lp = self._baseline.local_wrench
             f_sent, tau_sent = np.asarray(f_lp), np.asarray(tau_lp)
         t_s = k * self.dt_s
-        msg = EnvironmentEstimate(
-            seq=self.seq,
-            tick=k,
-            t_s=t_s,
-            model=e.model,
-            theta_kv=e.theta_kv,
-            theta_hc=e.theta_hc,
-            contact=e.contact,
-            origin_m=e.origin_m,
-            direction=e.direction,
+        msg = estimate_message(
+            self.seq,
+            k,
+            t_s,
+            e,
             f_measured_N=f_sent,
             tau_measured_Nm=tau_sent,
             p_W_tip_m=st.p_W_tip_m,

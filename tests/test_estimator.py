@@ -402,18 +402,10 @@ _REFERENCE_ALGORITHM: dict[str, Any] = {"hc_force_weighting": 0.0, "origin_refit
 
 
 def _roundtrip_estimate(out: EstimatorOutput, k: int) -> None:
-    """Build the slave's EnvironmentEstimate from ``out`` (as slave/node.py) and decode it."""
-    msg = EnvironmentEstimate(
-        seq=k,
-        tick=k,
-        t_s=k * 0.001,
-        model=out.model,
-        theta_kv=out.theta_kv,
-        theta_hc=out.theta_hc,
-        contact=out.contact,
-        origin_m=out.origin_m,
-        direction=out.direction,
-    )
+    """Build the slave's EnvironmentEstimate from ``out`` (slave/node.py's own) and decode it."""
+    from slave.node import estimate_message
+
+    msg = estimate_message(k, k, k * 0.001, out)
     back = decode(encode(msg))  # raises MessageError if anything is unsound
     assert isinstance(back, EnvironmentEstimate)
     # both models sound, not only the selected one
