@@ -22,7 +22,14 @@ from master.operators import KeyboardOperator, SimulatedOperator, render_status
 from mmt.nodes import NodeOptions, run_node_loop
 from scenarios.config import ScenarioConfig
 
-__all__ = ["BRAKE_RELEASE_MAX_S", "JOIN_TOLERANCE_M", "MasterNode", "run_master"]
+__all__ = [
+    "BRAKE_CATCH_UP_MAX_S",
+    "BRAKE_CATCH_UP_TOLERANCE_M",
+    "BRAKE_RELEASE_MAX_S",
+    "JOIN_TOLERANCE_M",
+    "MasterNode",
+    "run_master",
+]
 
 #: a slave farther than this from the master's start pose at the first estimate is joined
 #: where it is (a restarted master), see MasterNode._join_at_slave_pose
@@ -30,7 +37,11 @@ JOIN_TOLERANCE_M = 0.005
 #: ... and only when the slave's tick is this far ahead of the master's (it ran before us)
 JOIN_MIN_LEAD_TICKS = 100
 
-BRAKE_RELEASE_MAX_S = 0.3  # after the link returns, release the handle at the latest then
+BRAKE_RELEASE_MAX_S = 0.3  # after the slave is back, release the handle at the latest then
+#: the brake waits for the slave to report its tip this close to the braked pose (MMT) ...
+BRAKE_CATCH_UP_TOLERANCE_M = 0.0005
+#: ... or this long after the link returned (a slave that cannot get there)
+BRAKE_CATCH_UP_MAX_S = 10.0
 
 
 class MasterNode:
@@ -41,8 +52,13 @@ class MasterNode:
     is braked: pose kept, twist zero), so the slave (which holds its pose too) and the master
     still agree when the link returns. Without the brake the operator, still pushing, would
     drive the admittance deep into the (no longer rendered) object and the slave would be
-    commanded there on resume. When the link is back, the brake stays on until the VE has
-    blended the new estimate in (``ve.settled``) or :data:`BRAKE_RELEASE_MAX_S` passed.
+    commanded there on resume. When the link is back, the brake stays on (MMT) until the
+    slave reports its tip within :data:`BRAKE_CATCH_UP_TOLERANCE_M` of the braked pose (a
+    restarted slave approaches from its start pose; at most :data:`BRAKE_CATCH_UP_MAX_S`),
+    and then until the VE has blended the new estimate in (``ve.settled``) or
+    :data:`BRAKE_RELEASE_MAX_S` passed. While braked the operator feels the brake: the
+    handle does not move, so it pushes back with the hand's own force (a scripted hand does
+    not wind up against a handle that seems to give way).
     The handle's twist is zero while braked (command, telemetry), but the VE renders at the
     twist it had at the loss decaying like the fade (``fade_tau_s``): zeroing it at once would
     drop the velocity-dependent force (``B·δẋ``) in one tick, a step far above the JND.
@@ -92,6 +108,8 @@ class MasterNode:
         self._brake_twist: tuple[tuple[float, ...], tuple[float, ...]] = ((0.0,) * 3,) * 2
         self._twist_decay = math.exp(-self.dt_s / ve_cfg.fade_tau_s)
         self._up_since = -1
+        self._back_since = -1
+        self._est_rx_k = -1  # tick at which the newest estimate arrived
         self.peer_restarts = 0
         self._row: dict[str, Any] = {}
 
@@ -106,7 +124,7 @@ class MasterNode:
         for m in messages:
             if isinstance(m, EnvironmentEstimate):
                 if m.tick >= self.est_tick:  # newest by the slave's tick (reordering)
-                    self.estimate, self.est_tick = m, m.tick
+                    self.estimate, self.est_tick, self._est_rx_k = m, m.tick, k
             elif not isinstance(m, Heartbeat):
                 self.rejected += 1
         if not self._joined and self.estimate is not None:
@@ -119,15 +137,15 @@ class MasterNode:
             s = self.ctrl.admittance.state  # the twist the VE renders this tick at
             self._brake_twist = (tuple(s[2]), tuple(s[3]))
         if link_up and not self._was_up:
-            self._up_since = k  # the VE blends the next estimate in (JND-limited)
+            self._up_since, self._back_since = k, -1
         if self.braked and link_up:
-            settled = self.scn.controller != "mmt" or self.ctrl.ve.settled
-            if settled or (k - self._up_since) * self.dt_s >= BRAKE_RELEASE_MAX_S:
-                self.braked = False
-                self._brake_pose = None
+            self._release_brake_when_ready(k)
         self._was_up = link_up
         self.link_up = link_up
         out = self.ctrl.last
+        f_felt = out.f_env_N
+        if self.braked:  # the brake holds the handle against the hand: its reaction
+            f_felt = (-self._f_h[0], -self._f_h[1], -self._f_h[2])
         if self.keyboard is not None:
             f_h, tau_h = self.keyboard.step(out.v_W_tip_m_per_s, out.omega_W_rad_per_s, self.dt_s)
         else:
@@ -136,7 +154,7 @@ class MasterNode:
                 out.quat_W_tool_wxyz,
                 out.v_W_tip_m_per_s,
                 out.omega_W_rad_per_s,
-                out.f_env_N,
+                f_felt,
             )
         est = self.estimate if link_up else None
         out = self.ctrl.step(est, f_h, tau_h)
@@ -192,6 +210,32 @@ class MasterNode:
         if self.viz is not None:
             self._log(t_s, out, est_age)
         return [cmd]
+
+    def _release_brake_when_ready(self, k: int) -> None:
+        """MMT: first the slave gets back to the braked pose, then the VE settles (class
+        doc); ``_back_since`` is the tick the slave was seen back (−1: not yet)."""
+        mmt = self.scn.controller == "mmt"
+        if self._back_since < 0:
+            if mmt and not self._slave_is_back(k):
+                return
+            self._back_since = k
+        settled = not mmt or self.ctrl.ve.settled
+        if settled or (k - self._back_since) * self.dt_s >= BRAKE_RELEASE_MAX_S:
+            self.braked = False
+            self._brake_pose = None
+
+    def _slave_is_back(self, k: int) -> bool:
+        """Whether an estimate received since the link returned puts the slave's tip at the
+        braked pose (or the wait is over, or the slave does not report its pose)."""
+        if (k - self._up_since) * self.dt_s >= BRAKE_CATCH_UP_MAX_S:
+            return True
+        est, pose = self.estimate, self._brake_pose
+        if est is None or self._est_rx_k < self._up_since or pose is None:
+            return False
+        if est.p_W_tip_m is None:
+            return True
+        p_s, p_b = est.p_W_tip_m, pose[0]
+        return all(abs(float(p_s[i]) - p_b[i]) <= BRAKE_CATCH_UP_TOLERANCE_M for i in range(3))
 
     def _join_at_slave_pose(self, k: int, est: EnvironmentEstimate) -> None:
         """On the first estimate: a master that joins a slave already running elsewhere (a

@@ -141,6 +141,7 @@ class Figures:
     jnd_ratio: float = math.nan
     drift_mm: float = math.nan
     hold_f_N: float = math.nan
+    max_f_N: float = math.nan  # the slave's largest measured |f| (a restarted one's, for kills)
     rejected: int = 0
     link_down_events: int = 0
     resumed: bool | None = None
@@ -343,7 +344,7 @@ def analyse(case: Case, fig: Figures, master_dir: Path, slave_dir: Path) -> Figu
         fig.drift_mm, fig.hold_f_N = hold_drift(s)
     nodes = [_node(master_dir, "master"), _node(slave_dir, "slave")]
     fig.rejected = int(sum(int(n.get("rejected", 0)) for n in nodes))
-    fmax = float(np.max(np.linalg.norm(s["f_meas_N"], axis=1)))
+    fig.max_f_N = fmax = float(np.max(np.linalg.norm(s["f_meas_N"], axis=1)))
     fig.stable = _finite(m) and _finite(s) and fmax < MAX_CONTACT_FORCE_N
     if not fig.stable:
         fig.notes.append(f"max slave force {fmax:.1f} N")
@@ -539,14 +540,15 @@ def _fmt(v: Any, nd: int = 1) -> str:
 def table(figs: Sequence[Figures]) -> str:
     head = (
         "| case | ok | detect ms | fade step N | step % | step/JND | hold drift mm | "
-        "hold |f| N | rejected | resumed | stable | notes |"
+        "hold |f| N | max |f| N | rejected | resumed | stable | notes |"
     )
-    lines = [head, "|" + "---|" * 12]
+    lines = [head, "|" + "---|" * 13]
     for f in figs:
         lines.append(
             f"| {f.case} | {_fmt(f.ok)} | {_fmt(f.detect_ms, 0)} | {_fmt(f.step_N, 3)} | "
             f"{_fmt(f.step_pct)} | {_fmt(f.jnd_ratio, 2)} | {_fmt(f.drift_mm, 3)} | "
-            f"{_fmt(f.hold_f_N)} | {f.rejected} | {_fmt(f.resumed)} | {_fmt(f.stable)} | "
+            f"{_fmt(f.hold_f_N)} | {_fmt(f.max_f_N)} | {f.rejected} | {_fmt(f.resumed)} | "
+            f"{_fmt(f.stable)} | "
             f"{'; '.join(f.notes)} |"
         )
     return "\n".join(lines)

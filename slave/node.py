@@ -38,6 +38,11 @@ __all__ = [
 
 REENGAGE_SPEED_M_PER_S = 0.05  # target speed while catching up with the master after a hold
 REENGAGE_RATE_RAD_PER_S = 0.5
+#: the last part of the catch-up slows down, speed = distance / this (at most the speed
+#: above, at least the floor below): the target is often just inside an object the master
+#: presses on, and the slave touches it at a few mm/s instead of 50
+REENGAGE_SLOWDOWN_S = 0.1
+REENGAGE_MIN_SPEED_M_PER_S = 0.002
 _CAUGHT_UP_M = 1e-4
 _CAUGHT_UP_RAD = 1e-3
 
@@ -49,13 +54,19 @@ def approach(
     q_to: np.ndarray,
     max_step_m: float,
     max_step_rad: float,
+    slowdown_ticks: float = 0.0,
+    min_step_m: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
     """One rate-limited step from pose ``from`` toward pose ``to`` (quaternions wxyz).
 
+    The position step is ``min(max_step_m, max(dist / slowdown_ticks, min_step_m))`` (a
+    first-order slow-down over the last ``slowdown_ticks · max_step_m``; 0: none).
     Returns ``(p, q, reached)``; the rotation moves along the shortest arc (slerp).
     """
     d = p_to - p_from
     dist = float(np.linalg.norm(d))
+    if slowdown_ticks > 0.0:
+        max_step_m = min(max_step_m, max(dist / slowdown_ticks, min_step_m))
     p = p_to.copy() if dist <= max_step_m else p_from + d * (max_step_m / dist)
     qa = q_from / np.linalg.norm(q_from)
     qb = q_to / np.linalg.norm(q_to)
@@ -165,6 +176,8 @@ class SlaveNode:
                 np.asarray(q, dtype=float),
                 REENGAGE_SPEED_M_PER_S * self.dt_s,
                 REENGAGE_RATE_RAD_PER_S * self.dt_s,
+                REENGAGE_SLOWDOWN_S / self.dt_s,
+                REENGAGE_MIN_SPEED_M_PER_S * self.dt_s,
             )
             if not reached:
                 self.reengage_ticks += 1

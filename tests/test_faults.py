@@ -81,6 +81,10 @@ def test_slave_killed_master_fades(matrix: dict[str, fm.Figures]) -> None:
     # the restarted slave's first touch is guarded until the master renders it again
     assert f.resumed, f
     assert f.stable, f
+    # the master stays braked until the restarted slave is back at its pose (the hand
+    # pressing 10 N against the brake, not winding up): the new slave's touch stays near
+    # the press force, far from the 80 N limit (it reached 69-82 N before that)
+    assert f.max_f_N < 30.0, f
 
 
 def test_master_killed_slave_holds_and_master_rejoins(matrix: dict[str, fm.Figures]) -> None:

@@ -67,3 +67,35 @@ def test_a_delayed_first_estimate_from_our_own_past_does_not_reset_the_master() 
     (cmd,) = node.tick(300, [_estimate(50, far)], True)
     assert not node.joined_elsewhere
     assert not np.allclose(cmd.p_W_tip_m, far, atol=1e-3)
+
+
+def test_a_braked_handle_holds_the_hand_and_waits_for_the_slave_to_be_back() -> None:
+    """Link loss while pressing: the brake holds the handle, the scripted hand feels it (no
+    wind-up to its 80 N limit), and after the link returns the brake stays on until an
+    estimate received since then puts the slave's tip at the braked pose (a restarted
+    slave starts at home, 10 cm and more away)."""
+    scn = resolve_scenario("steel_plate")
+    node = MasterNode(scn, np.random.default_rng(0), None)
+    start = scn.slave.initial_tip_m
+    k = 0
+    for k in range(2500):  # pressing (in free space: no estimate says otherwise)
+        node.tick(k, [], True)
+    for k in range(2500, 4500):  # 2 s without the link
+        (cmd,) = node.tick(k, [], False)
+    assert node.braked
+    p_brake = cmd.p_W_tip_m.copy()
+    f_h = np.asarray(node.row()["f_h_N"])
+    assert 5.0 < -f_h[2] < 15.0, f_h  # the press force (10 N + tremor), not a wind-up
+    # the link is back, the (restarted) slave reports its start pose: still braked
+    for k in range(4500, 5500):
+        (cmd,) = node.tick(k, [_estimate(k - 4500, tuple(start))], True)
+        assert node.braked and np.array_equal(cmd.p_W_tip_m, p_brake)
+    # the slave arrives at the braked pose: released (the VE has nothing to blend in)
+    near = (float(p_brake[0]), float(p_brake[1]), float(p_brake[2]) + 2e-3)
+    for k in range(5500, 5600):  # 2 mm away, still coming: still braked
+        node.tick(k, [_estimate(k - 4500, near)], True)
+        assert node.braked
+    back = (float(p_brake[0]), float(p_brake[1]), float(p_brake[2]) + 2e-4)
+    for k in range(5600, 5605):
+        node.tick(k, [_estimate(k - 4500, back)], True)
+    assert not node.braked

@@ -1,4 +1,5 @@
-"""The slave node's command handling: extrapolation only across gaps since arrival."""
+"""The slave node's command handling: extrapolation only across gaps since arrival; the
+catch-up after a hold or a restart slows down before it reaches the master's pose."""
 
 from __future__ import annotations
 
@@ -6,7 +7,14 @@ import numpy as np
 
 from common.messages import PoseCommand
 from scenarios.registry import resolve_scenario
-from slave.node import EXTRAPOLATE_S, SlaveNode
+from slave.node import (
+    EXTRAPOLATE_S,
+    REENGAGE_MIN_SPEED_M_PER_S,
+    REENGAGE_SLOWDOWN_S,
+    REENGAGE_SPEED_M_PER_S,
+    SlaveNode,
+    approach,
+)
 
 
 def _cmd(tick: int, p: np.ndarray, q: np.ndarray, v: np.ndarray) -> PoseCommand:
@@ -37,3 +45,29 @@ def test_constant_delay_is_tracked_as_sent_and_gaps_are_bridged() -> None:
         age = min(gap * 1e-3, EXTRAPOLATE_S)
         want = last.p_W_tip_m + v * age
         assert np.allclose(node._step.p_W_tip_cmd_m, want, atol=1e-12, rtol=0.0), gap
+
+
+def test_catch_up_runs_at_speed_then_slows_to_the_target() -> None:
+    dt = 1e-3
+    q = np.array([0.0, 1.0, 0.0, 0.0])
+    p, target = np.zeros(3), np.array([0.0, 0.0, -0.1])  # 10 cm away
+    speeds, dists, reached = [], [], False
+    while not reached:
+        dists.append(float(np.linalg.norm(target - p)))
+        p_next, _, reached = approach(
+            p, q, target, q, REENGAGE_SPEED_M_PER_S * dt, 0.5 * dt,
+            REENGAGE_SLOWDOWN_S / dt, REENGAGE_MIN_SPEED_M_PER_S * dt,
+        )  # fmt: skip
+        speeds.append(float(np.linalg.norm(p_next - p)) / dt)
+        p = p_next
+        assert len(speeds) < 10_000
+    assert np.allclose(p, target, atol=1e-4)
+    speed, dist = np.array(speeds), np.array(dists)
+    assert speed.max() <= REENGAGE_SPEED_M_PER_S + 1e-12
+    assert np.allclose(speed[dist > 0.006], REENGAGE_SPEED_M_PER_S)  # far: full speed
+    # within 1 mm of the target (where an object the master presses on may start) at most
+    # 1 mm / 0.1 s = 10 mm/s instead of 50, and never below the 2 mm/s floor but at the end
+    near = (dist <= 0.001) & (dist > 1e-4)
+    assert near.any() and np.all(speed[near] <= 0.010 + 1e-9)
+    assert np.all(speed[:-1] >= REENGAGE_MIN_SPEED_M_PER_S - 1e-12)
+    assert len(speeds) < 0.1 / REENGAGE_SPEED_M_PER_S / dt + 4 * REENGAGE_SLOWDOWN_S / dt
