@@ -18,6 +18,7 @@ See docs/DESIGN.md, section "Rerun", for the entity paths the nodes use.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import sys
@@ -37,6 +38,8 @@ TIMELINE = "sim_time"
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_PORT = 9876
 JND_PCT = 10.0
+#: a VE contact square is logged again once it moved this far (m), see log_ve_surfaces
+VE_SURFACE_MOVE_M = 0.002
 """Force just-noticeable difference (paper: 10 %), drawn as a band on the error plot."""
 
 AXIS_NAMES = ("x", "y", "z")
@@ -78,7 +81,7 @@ class RerunConfig:
     file: str | None = None
     rate_3d_hz: float = 30.0
     scalar_rate_hz: float = 250.0
-    flush_every_ticks: int = 250
+    flush_every_ticks: int = 500
     dt_s: float = 0.001
     port: int = DEFAULT_PORT
 
@@ -387,6 +390,7 @@ class VizLogger:
         self._static_done: set[str] = set()
         self._series_rel: dict[str, _Series] = {}
         self._tracks: dict[str, tuple[str, list[float], list[Any], list[Any]]] = {}
+        self._ve_logged: dict[str, list[list[float]]] = {}  # last VE squares' centres
         self._closed = False
         self.rec: Any = None
         if not self.enabled:
@@ -597,21 +601,39 @@ class VizLogger:
         center_m: npt.ArrayLike | None = None,
     ) -> None:
         """The master VE's contact surfaces: a thin square per axis in contact, at the
-        contact origin, normal to that axis, centred on ``center_m`` (default: origin)."""
+        contact origin, normal to that axis, centred on ``center_m`` (default: origin).
+        Decimated, and logged only when it changed (another axis in contact, or a square
+        moved by more than :data:`VE_SURFACE_MOVE_M`): the viewer keeps showing the last
+        one, and a ``Boxes3D`` log costs about 0.5 ms."""
         full = self.path(path)
         if not self.enabled or not self.due_3d(full, t_s):
             return
-        o = _arr(origin_m)
-        c = o if center_m is None else _arr(center_m)
-        active = np.asarray(contact, dtype=bool) & (np.asarray(direction) != 0)
-        centers, halves = [], []
-        for i in np.flatnonzero(active):
-            ctr = c.copy()
-            ctr[i] = o[i]
-            half = np.full(3, half_extent)
-            half[i] = 0.001
-            centers.append(ctr)
-            halves.append(half)
+        o = [float(x) for x in np.ravel(origin_m)]
+        c = o if center_m is None else [float(x) for x in np.ravel(center_m)]
+        d, on = np.ravel(direction), np.ravel(contact)
+        centers: list[list[float]] = []
+        halves: list[list[float]] = []
+        for i in range(3):
+            if bool(on[i]) and int(d[i]) != 0:
+                ctr = list(c)
+                ctr[i] = o[i]
+                half = [half_extent] * 3
+                half[i] = 0.001
+                centers.append(ctr)
+                halves.append(half)
+        last = self._ve_logged.get(full)
+        if last is not None and len(last) == len(centers):
+            moved = max(
+                (
+                    abs(a - b)
+                    for la, lb in zip(last, centers, strict=True)
+                    for a, b in zip(la, lb, strict=True)
+                ),
+                default=0.0,
+            )
+            if moved <= VE_SURFACE_MOVE_M:
+                return
+        self._ve_logged[full] = centers
         self._set_time(t_s)
         self.rec.log(
             full,
@@ -685,12 +707,13 @@ class VizLogger:
         drawn as points, so free space stays empty); the JND line (10 %)."""
         if not self.enabled or not self._scalar_due(t_s):
             return
-        fr, fm = _arr(f_rendered_N), _arr(f_measured_N)
-        err = fr - fm
-        f_norm = float(np.linalg.norm(fm))
+        fr, fm = np.ravel(f_rendered_N), np.ravel(f_measured_N)
+        err = (float(fr[0] - fm[0]), float(fr[1] - fm[1]), float(fr[2] - fm[2]))
+        f_norm = math.sqrt(float(fm[0]) ** 2 + float(fm[1]) ** 2 + float(fm[2]) ** 2)
         self.scalar(t_s, "force/error_N", err)
         if f_norm >= contact_N:
-            self.scalar(t_s, "force/error_pct", 100.0 * float(np.linalg.norm(err)) / f_norm)
+            err_norm = math.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2)
+            self.scalar(t_s, "force/error_pct", 100.0 * err_norm / f_norm)
         self.scalar(t_s, "force/jnd_pct", JND_PCT)
 
     def _new_series(self, full: str, width: int) -> _Series:

@@ -89,6 +89,34 @@ def test_paths_and_decimation(tmp_path: Path) -> None:
     assert (tmp_path / "a.rrd").stat().st_size > 0
 
 
+def test_ve_surfaces_are_logged_when_they_change(tmp_path: Path) -> None:
+    """A held contact is one Boxes3D log, not one per 3D tick; a move over 2 mm or a
+    change of the axes in contact logs again (what the viewer shows stays current)."""
+    from rerun.chunk import RrdReader
+
+    f = tmp_path / "m.rrd"
+    cfg = RerunConfig(mode="save", file=str(f), rate_3d_hz=50.0)
+    origin, up = np.array([0.45, 0.15, 0.2]), np.array([0, 0, 1], np.int8)
+    z_only, none = np.array([False, False, True]), np.zeros(3, bool)
+    with VizLogger("master", "mmt", "r", tmp_path, cfg) as viz:
+        for k in range(1000):  # 1 s, 50 due: pressing, the tip wandering 1 mm
+            tip = origin + np.array([0.001 * np.sin(k / 100.0), 0.0, -0.001])
+            viz.log_ve_surfaces(k * 1e-3, origin, up, z_only, center_m=tip)
+        for k in range(1000, 1100):  # slid 3 mm along x
+            viz.log_ve_surfaces(
+                k * 1e-3, origin, up, z_only, center_m=origin + np.array([0.003, 0, 0])
+            )
+        for k in range(1100, 1200):  # released
+            viz.log_ve_surfaces(k * 1e-3, origin, up, none, center_m=origin)
+    rows = [
+        len(c.to_record_batch())
+        for c in RrdReader(f).stream()
+        if c.entity_path == "/master/scene/ve_surfaces"
+        and "Boxes3D:half_sizes" in c.to_record_batch().schema.names
+    ]
+    assert sum(rows) == 3, rows
+
+
 def test_blueprint_builds() -> None:
     assert default_blueprint() is not None
 
