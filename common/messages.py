@@ -42,7 +42,7 @@ __all__ = [
     "encode",
 ]
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """Bumped whenever a message layout or meaning changes; checked by decode and handshake."""
 
 MAX_MESSAGE_BYTES = 4096
@@ -125,6 +125,8 @@ class PoseCommand(_Base):
     ``f_operator_N`` / ``tau_operator_Nm`` only for the force-exchange baseline.
     ``ve_contact`` (3,) bool: the master's virtual environment holds a contact model on
     that axis (the slave's first-contact guard hands over when it does).
+    ``f_rendered_N`` (3,) or None: the force the master renders on the tool at ``tick``
+    (the VE's, world axes; the guard does not let the slave press harder than that).
     """
 
     TAG: ClassVar[str] = "PoseCommand"
@@ -138,10 +140,13 @@ class PoseCommand(_Base):
     f_operator_N: F64 | None = None
     tau_operator_Nm: F64 | None = None
     ve_contact: B8 = dataclasses.field(default_factory=lambda: np.zeros(3, dtype=np.bool_))
+    f_rendered_N: F64 | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "ve_contact", _freeze(self.ve_contact, np.bool_, (3,)))
+        if self.f_rendered_N is not None:
+            s(self, "f_rendered_N", _freeze(self.f_rendered_N, np.float64, (3,)))
         s(self, "p_W_tip_m", _freeze(self.p_W_tip_m, np.float64, (3,)))
         s(self, "quat_W_tool_wxyz", _freeze(self.quat_W_tool_wxyz, np.float64, (4,)))
         s(self, "v_W_tip_m_per_s", _freeze(self.v_W_tip_m_per_s, np.float64, (3,)))
@@ -390,6 +395,7 @@ def _dec_pose(f: list[Any]) -> PoseCommand:
         f_operator_N=_opt_vec(f[7], "f_operator_N", 3, L["force_N"]),
         tau_operator_Nm=_opt_vec(f[8], "tau_operator_Nm", 3, L["torque_Nm"]),
         ve_contact=_frozen(_bools(f[9], "ve_contact", 3), np.bool_),
+        f_rendered_N=_opt_vec(f[10], "f_rendered_N", 3, L["force_N"]),
     )
 
 

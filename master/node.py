@@ -187,6 +187,7 @@ class MasterNode:
             f_operator_N=np.asarray(f_h),
             tau_operator_Nm=np.asarray(tau_h),
             ve_contact=np.array(self.ctrl.ve.active_contact),
+            f_rendered_N=np.asarray(out.f_env_N),
         )
         self.seq += 1
         est_age = (k - self.est_tick) * self.dt_s if self.est_tick >= 0 else math.nan

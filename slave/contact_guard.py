@@ -19,7 +19,13 @@ T = 1 s: 4 cm into silicone, tens of newtons). The guard bounds this, per world 
    stiffness ``f/δ`` the slave measures (the master's VE settles its surface at a
    JND-limited rate too: on a stiff plate a fixed 10 mm/s would add 200 N/s while the
    master is still deep inside), and the guard ends when the command is no deeper than
-   ``x_lim``.
+   ``x_lim``. Nor does ``x_lim`` move deeper while the slave already presses harder than
+   the master renders (``PoseCommand.f_rendered_N``) by more than the force JND:
+   ``d_i f_i > (1 + jnd_fraction) d_i f̂_i + jnd_floor_N``. Under a long delay the first
+   model, identified from the guarded touch alone, is often too soft; the master sinks
+   into it, and without this bound the slave followed it to twice the force the operator
+   felt (1 s round trip, silicone: 2.4× the steady force). With it, the slave's force stays
+   within a JND of the master's until the estimate has caught up.
 4. The guard ends at once when the estimator reports the contact over.
 
 With zero delay the hand-over comes within a few ticks, before ``force_N`` is reached,
@@ -49,9 +55,13 @@ class ContactGuardConfig:
     force_N: float = 3.0
     release_rate_m_per_s: float = 0.01
     release_force_rate_N_per_s: float = 20.0
+    jnd_fraction: float = 0.1
+    jnd_floor_N: float = 0.05
 
     def __post_init__(self) -> None:
         require_positive("force_N", self.force_N)
+        require_positive("jnd_fraction", self.jnd_fraction)
+        require_positive("jnd_floor_N", self.jnd_floor_N)
         require_positive("release_rate_m_per_s", self.release_rate_m_per_s)
         require_positive("release_force_rate_N_per_s", self.release_force_rate_N_per_s)
 
@@ -79,13 +89,15 @@ class ContactGuard:
         p_tip_m: NDArray[np.float64],
         f_meas_N: NDArray[np.float64],
         penetration_m: NDArray[np.float64] | None = None,
+        f_rendered_N: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float64]:
         """The command to track at tick ``k`` (a copy, clamped where the guard holds).
 
         ``contact``, ``direction``: the estimator's last output; ``p_tip_m``, ``f_meas_N``:
         the last measured tip position and force; ``master_has_model``: the command's
         ``ve_contact``; ``penetration_m``: the estimator's penetration (for the local
-        stiffness that limits the release; without it only the distance rate applies).
+        stiffness that limits the release; without it only the distance rate applies);
+        ``f_rendered_N``: the command's rendered force (without it no force bound).
         """
         out = np.array(p_cmd_m, dtype=np.float64)
         if not self.config.enabled:
@@ -125,6 +137,10 @@ class ContactGuard:
                     if k_loc > 0.0:
                         rate = min(rate, cfg.release_force_rate_N_per_s / k_loc)
                 step = rate * self.dt_s
+                if f_rendered_N is not None:
+                    f_r = max(d * float(f_rendered_N[i]), 0.0)
+                    if d * float(f_meas_N[i]) > (1.0 + cfg.jnd_fraction) * f_r + cfg.jnd_floor_N:
+                        step = 0.0  # the slave already presses harder than the master feels
                 self.x_lim[i] = lim = lim - d * min(step, deeper)
                 deeper = -d * (out[i] - lim)
             if deeper > 0.0:

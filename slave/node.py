@@ -231,7 +231,7 @@ class SlaveNode:
                 pe = prev.estimate
                 p_g = self.guard.limit(
                     k, p_des, c.ve_contact, pe.contact, pe.direction, prev.p_W_tip_m,
-                    prev.f_measured_N, pe.penetration_m,
+                    prev.f_measured_N, pe.penetration_m, c.f_rendered_N,
                 )  # fmt: skip
                 if p_g.tolist() != p_des.tolist():  # (all finite) cheaper than array_equal
                     v_des = np.where(p_g != p_des, 0.0, v_des)

@@ -81,3 +81,35 @@ def test_release_into_a_stiff_object_is_force_rate_limited() -> None:
     rate = np.diff(fz[200:]) / DT
     assert rate.max() <= 20.0 * 1.05 + 1e-9
     assert fz[-1] > fz[200] + 10.0  # and it does follow the master
+
+
+def test_after_the_hand_over_the_slave_presses_no_harder_than_the_master_renders() -> None:
+    """A master that sinks 2 cm into a too-soft first model renders only a few newtons:
+    the latch follows it only while the slave's force is within a JND of the rendered one
+    (``PoseCommand.f_rendered_N``), not to the 40 N the 2 cm would give here."""
+    cfg = ContactGuardConfig(force_N=3.0, release_rate_m_per_s=0.01, jnd_fraction=0.1)
+    g = ContactGuard(cfg, DT)
+    z_tip, forces = 0.0005, []
+    for k in range(3000):
+        z_cmd = max(-0.02, 0.0005 - 0.04 * k * DT)
+        f_rendered = 100.0 * max(0.0, -z_cmd)  # the soft model: 100 N/m, at most 2 N
+        f_rendered += 0.004 * max(0, k - 1500)  # then the master feels more: +4 N/s
+        pen = max(0.0, -z_tip)
+        f = np.array([0.0, 0.0, K * pen])
+        contact = np.array([False, False, pen > 0.0])
+        out = g.limit(
+            k, np.array([0.0, 0.0, z_cmd]), np.array([False, False, k >= 200]), contact,
+            np.array([0, 0, 1 if contact[2] else 0], dtype=np.int8), np.array([0.0, 0.0, z_tip]),
+            f, np.array([0.0, 0.0, pen]), np.array([0.0, 0.0, f_rendered]),
+        )  # fmt: skip
+        z_tip = float(out[2])
+        forces.append((f[2], f_rendered))
+    fz, fr = np.array(forces).T
+    # the latch holds at the 3 N touch until the master renders more than that ...
+    assert fz[200:1500].max() < 3.0 + K * 0.01 * DT * 2
+    # ... then follows it: never more than a JND (10 % + 0.05 N) and one tick above it
+    # (or the force of the touch, which it does not pull back from)
+    step_N = K * 0.01 * DT
+    bound = np.maximum(1.1 * fr[200:] + 0.05, fz[200]) + step_N
+    assert np.all(fz[200:] <= bound + 1e-9)
+    assert fz[-1] > 7.0  # it does follow the growing rendered force (9 N at the end)

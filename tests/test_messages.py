@@ -60,6 +60,7 @@ def _est(**kw: Any) -> EnvironmentEstimate:
 SAMPLES: list[Message] = [
     _pose(),
     _pose(f_operator_N=[1.0, 2.0, 3.0], tau_operator_Nm=[0.0, 0.0, 0.1]),
+    _pose(ve_contact=[False, False, True], f_rendered_N=[0.0, 0.0, 8.5]),
     _est(),
     _est(f_measured_N=[0.0, 0.0, 5.0], tau_measured_Nm=[0.0, 0.0, 0.0]),
     Heartbeat(seq=1, tick=2, t_s=0.002, role="slave"),
@@ -107,6 +108,8 @@ def _pack(obj: Any) -> bytes:
         (_pose(), 3, [1e6, 0.0, 0.0], "magnitude"),
         (_pose(), 3, [0.0, 0.0], "list of 3"),
         (_pose(), 0, -1, "range"),
+        (_pose(), 10, [0.0, float("nan"), 0.0], "finite"),
+        (_pose(), 10, [0.0, 0.0, 1e9], "magnitude"),
         (_pose(), 0, True, "int"),
         (_pose(), 2, "x", "number"),
         (_est(), 3, [0, 1, 3], "model"),
@@ -116,7 +119,7 @@ def _pack(obj: Any) -> bytes:
         (_est(), 5, [0.0, 0.0, 1.3, 1.0, 0.0, 1.3, 8.0, -1.0, 1.3], "B/K"),
         (_est(), 6, [0, 1, 1], "bools"),
         (Heartbeat(1, 1, 0.0, "slave"), 3, "rogue", "role"),
-        (SAMPLES[5], 5, "fast", "clock"),
+        (SAMPLES[6], 5, "fast", "clock"),
     ],
 )
 def test_bad_fields(msg: Message, field: int, value: Any, reason: str) -> None:

@@ -55,13 +55,16 @@ def test_mmt_force_error_within_the_jnd_up_to_one_second(sweep: dict[str, Any]) 
             assert p["force_error_ss_pct"] <= 10.0, p
 
 
-def test_mmt_force_overshoot_is_small_up_to_half_a_second(sweep: dict[str, Any]) -> None:
+def test_mmt_force_overshoot_is_small_up_to_one_second(sweep: dict[str, Any]) -> None:
     """The slave's force peak over a contact stays within 20 % of its steady force up to
-    500 ms round trip (at 1 s the model learned from the guarded first touch is still too
-    soft when the master sinks in: reported, not asserted)."""
+    500 ms round trip. At 1 s the master sinks into the too-soft model learned from the
+    guarded first touch and its own rendered force overshoots; the guard keeps the slave
+    within a JND of that (``f_rendered_N``), so the peak stays under 1.5x (it was 2.4x
+    when the slave followed the master's position alone)."""
     for p in _points(sweep, "mmt"):
-        if p["round_trip_ms"] <= 500:
-            assert p["peak_over_steady"] is not None and p["peak_over_steady"] <= 1.2, p
+        if p["round_trip_ms"] <= 1000:
+            bound = 1.2 if p["round_trip_ms"] <= 500 else 1.5
+            assert p["peak_over_steady"] is not None and p["peak_over_steady"] <= bound, p
 
 
 def test_baseline_stability_limit_is_found_and_reported(sweep: dict[str, Any]) -> None:
