@@ -10,6 +10,29 @@ K = 2000.0  # N/m, surface at z = 0, pressing down (force +z, direction +1)
 DT = 0.001
 
 
+def _press_z(
+    g: ContactGuard,
+    k: int,
+    z_cmd: float,
+    z_tip: float,
+    k_N_per_m: float,
+    master_has: bool,
+    f_rendered_N: float | None = None,
+) -> tuple[float, float]:
+    """One guarded tick on a z surface at 0 under an ideal position servo: (new tip z,
+    the force measured at the old one)."""
+    pen = max(0.0, -z_tip)
+    f = np.array([0.0, 0.0, k_N_per_m * pen])
+    contact = np.array([False, False, pen > 0.0])
+    out = g.limit(
+        k, np.array([0.0, 0.0, z_cmd]), np.array([False, False, master_has]), contact,
+        np.array([0, 0, 1 if contact[2] else 0], dtype=np.int8), np.array([0.0, 0.0, z_tip]),
+        f, np.array([0.0, 0.0, pen]),
+        None if f_rendered_N is None else np.array([0.0, 0.0, f_rendered_N]),
+    )  # fmt: skip
+    return float(out[2]), float(f[2])
+
+
 def _run(ack_delay_ticks: int, n: int = 3000) -> tuple[np.ndarray, np.ndarray, int]:
     g = ContactGuard(ContactGuardConfig(force_N=3.0, release_rate_m_per_s=0.01), DT)
     z_tip, master_has = 0.001, False
@@ -66,16 +89,8 @@ def test_release_into_a_stiff_object_is_force_rate_limited() -> None:
     z_tip, forces = 0.0005, []
     for k in range(1500):
         z_cmd = max(-0.02, 0.0005 - 0.04 * k * DT)  # the master goes 2 cm inside
-        pen = max(0.0, -z_tip)
-        f = np.array([0.0, 0.0, k_plate * pen])
-        contact = np.array([False, False, pen > 0.0])
-        out = g.limit(
-            k, np.array([0.0, 0.0, z_cmd]), np.array([False, False, k >= 200]), contact,
-            np.array([0, 0, 1 if contact[2] else 0], dtype=np.int8), np.array([0.0, 0.0, z_tip]),
-            f, np.array([0.0, 0.0, pen]),
-        )  # fmt: skip
-        z_tip = float(out[2])
-        forces.append(f[2])
+        z_tip, f_z = _press_z(g, k, z_cmd, z_tip, k_plate, k >= 200)
+        forces.append(f_z)
     fz = np.array(forces)
     # after the hand-over at tick 200 the force grows at ≤ 20 N/s (+ one tick of slack)
     rate = np.diff(fz[200:]) / DT
@@ -94,16 +109,8 @@ def test_after_the_hand_over_the_slave_presses_no_harder_than_the_master_renders
         z_cmd = max(-0.02, 0.0005 - 0.04 * k * DT)
         f_rendered = 100.0 * max(0.0, -z_cmd)  # the soft model: 100 N/m, at most 2 N
         f_rendered += 0.004 * max(0, k - 1500)  # then the master feels more: +4 N/s
-        pen = max(0.0, -z_tip)
-        f = np.array([0.0, 0.0, K * pen])
-        contact = np.array([False, False, pen > 0.0])
-        out = g.limit(
-            k, np.array([0.0, 0.0, z_cmd]), np.array([False, False, k >= 200]), contact,
-            np.array([0, 0, 1 if contact[2] else 0], dtype=np.int8), np.array([0.0, 0.0, z_tip]),
-            f, np.array([0.0, 0.0, pen]), np.array([0.0, 0.0, f_rendered]),
-        )  # fmt: skip
-        z_tip = float(out[2])
-        forces.append((f[2], f_rendered))
+        z_tip, f_z = _press_z(g, k, z_cmd, z_tip, K, k >= 200, f_rendered)
+        forces.append((f_z, f_rendered))
     fz, fr = np.array(forces).T
     # the latch holds at the 3 N touch until the master renders more than that ...
     assert fz[200:1500].max() < 3.0 + K * 0.01 * DT * 2
