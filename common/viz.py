@@ -38,9 +38,9 @@ TIMELINE = "sim_time"
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_PORT = 9876
 JND_PCT = 10.0
+"""Force just-noticeable difference (paper: 10 %), drawn as a band on the error plot."""
 #: a VE contact square is logged again once it moved this far (m), see log_ve_surfaces
 VE_SURFACE_MOVE_M = 0.002
-"""Force just-noticeable difference (paper: 10 %), drawn as a band on the error plot."""
 
 AXIS_NAMES = ("x", "y", "z")
 AXIS_COLORS = ((230, 70, 70), (70, 190, 70), (70, 120, 240))
