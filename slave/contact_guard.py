@@ -48,8 +48,10 @@ __all__ = ["ContactGuard", "ContactGuardConfig"]
 @dataclass(frozen=True)
 class ContactGuardConfig:
     """``force_N``: force at which the slave stops pressing deeper before the master has
-    the model; ``release_rate_m_per_s``: how fast the latched depth follows the master
-    after the hand-over."""
+    the model; ``release_rate_m_per_s`` / ``release_force_rate_N_per_s``: how fast the
+    latched depth follows the master after the hand-over; ``jnd_fraction``, ``jnd_floor_N``:
+    how much harder than the master renders the slave may press before it stops following
+    (the force JND, 10 % + 0.05 N)."""
 
     enabled: bool = True
     force_N: float = 3.0
