@@ -44,6 +44,11 @@ BRAKE_CATCH_UP_TOLERANCE_M = 0.0005
 BRAKE_CATCH_UP_MAX_S = 10.0
 
 
+def _within(p_a: Any, p_b: Any, tol_m: float) -> bool:
+    """Whether two positions (3,) agree within ``tol_m`` on every axis."""
+    return all(abs(float(p_a[i]) - float(p_b[i])) <= tol_m for i in range(3))
+
+
 class MasterNode:
     """One master tick (see :class:`common.node.NodeAlgorithm`).
 
@@ -235,8 +240,7 @@ class MasterNode:
             return False
         if est.p_W_tip_m is None:
             return True
-        p_s, p_b = est.p_W_tip_m, pose[0]
-        return all(abs(float(p_s[i]) - p_b[i]) <= BRAKE_CATCH_UP_TOLERANCE_M for i in range(3))
+        return _within(est.p_W_tip_m, pose[0], BRAKE_CATCH_UP_TOLERANCE_M)
 
     def _join_at_slave_pose(self, k: int, est: EnvironmentEstimate) -> None:
         """On the first estimate: a master that joins a slave already running elsewhere (a
@@ -249,10 +253,9 @@ class MasterNode:
             return
         if est.p_W_tip_m is None or est.quat_W_tool_wxyz is None:
             return
-        p_s = tuple(float(c) for c in est.p_W_tip_m)
-        p_m = self.ctrl.last.p_W_tip_m
-        if max(abs(a - b) for a, b in zip(p_s, p_m, strict=True)) <= JOIN_TOLERANCE_M:
+        if _within(est.p_W_tip_m, self.ctrl.last.p_W_tip_m, JOIN_TOLERANCE_M):
             return  # the usual start: both at the scenario's start pose
+        p_s = tuple(float(c) for c in est.p_W_tip_m)
         q_s = tuple(float(c) for c in est.quat_W_tool_wxyz)
         self.ctrl.reset_pose(p_s, q_s)
         if self.keyboard is None:
