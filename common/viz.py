@@ -390,7 +390,7 @@ class VizLogger:
         self._static_done: set[str] = set()
         self._series_rel: dict[str, _Series] = {}
         self._tracks: dict[str, tuple[str, list[float], list[Any], list[Any]]] = {}
-        self._ve_logged: dict[str, list[list[float]]] = {}  # last VE squares' centres
+        self._ve_logged: dict[str, tuple[tuple[int, ...], list[float]]] = {}  # axes, centres
         self._closed = False
         self.rec: Any = None
         if not self.enabled:
@@ -611,29 +611,16 @@ class VizLogger:
         o = [float(x) for x in np.ravel(origin_m)]
         c = o if center_m is None else [float(x) for x in np.ravel(center_m)]
         d, on = np.ravel(direction), np.ravel(contact)
-        centers: list[list[float]] = []
-        halves: list[list[float]] = []
-        for i in range(3):
-            if bool(on[i]) and int(d[i]) != 0:
-                ctr = list(c)
-                ctr[i] = o[i]
-                half = [half_extent] * 3
-                half[i] = 0.001
-                centers.append(ctr)
-                halves.append(half)
+        axes = tuple(i for i in range(3) if bool(on[i]) and int(d[i]) != 0)
+        centers = [[o[j] if j == i else c[j] for j in range(3)] for i in axes]
+        flat = [x for ctr in centers for x in ctr]
         last = self._ve_logged.get(full)
-        if last is not None and len(last) == len(centers):
-            moved = max(
-                (
-                    abs(a - b)
-                    for la, lb in zip(last, centers, strict=True)
-                    for a, b in zip(la, lb, strict=True)
-                ),
-                default=0.0,
-            )
+        if last is not None and last[0] == axes:
+            moved = max((abs(a - b) for a, b in zip(last[1], flat, strict=True)), default=0.0)
             if moved <= VE_SURFACE_MOVE_M:
                 return
-        self._ve_logged[full] = centers
+        self._ve_logged[full] = (axes, flat)
+        halves = [[0.001 if j == i else half_extent for j in range(3)] for i in axes]
         self._set_time(t_s)
         self.rec.log(
             full,
