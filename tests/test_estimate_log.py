@@ -43,8 +43,7 @@ def _check(est, truth, split_index: int | None) -> None:  # type: ignore[no-unty
         if n is not None:
             assert abs(d["hc"]["n"] - n) <= 0.03, d
         assert d["split_from_previous"] == (j == split_index)
-        if j != split_index:  # a split press starts under load: see the report
-            assert d["nrmse_pct"] <= 1.5 * d["batch"]["nrmse_pct"] + 1.0, d
+        assert d["nrmse_pct"] <= 1.5 * d["batch"]["nrmse_pct"] + 1.0, d  # split ones too
         assert d["nrmse_a_priori_pct"] is not None
 
 
@@ -88,8 +87,12 @@ def test_repress_not_split_without_retraction() -> None:
     assert len(est.contacts) == 1
 
 
-def test_scan_is_never_a_normal_result() -> None:
-    rng = np.random.default_rng(7)
+@pytest.mark.parametrize("seed", [7, 8])
+def test_scan_tracks_the_surface(seed: int) -> None:
+    """A 10 s scan over a surface whose height changes by 20 mm: the online origin is
+    tracked, the result meets the acceptance against the windowed batch optimum, and
+    it is flagged as a moving-surface contact (its parameters are not constants)."""
+    rng = np.random.default_rng(seed)
     log = make_log(
         rng, [Press(hc(K_HC, 0.03 * K_HC, 1.4), 0.006, hold_s=10.0)], 0.001, 0.05,
         surface_amp_m=0.01, surface_period_s=20.0, scan_speed_m_per_s=0.005,
@@ -98,11 +101,35 @@ def test_scan_is_never_a_normal_result() -> None:
     est = estimate_arrays(t, p, f, rs)
     assert len(est.contacts) == 1
     d = est.contacts[0].as_dict()
-    assert d["moving_surface"] is not None and d["moving_surface"]["windows"] >= 10
+    ms = d["moving_surface"]
+    assert ms is not None and ms["windows"] >= 10
+    true_travel = np.ptp(0.01 * np.sin(2 * np.pi * t[est.contacts[0].idx] / 20.0))
+    assert abs(ms["surface_travel_m"] / true_travel - 1.0) < 0.3, ms
     assert d["batch"]["nrmse_pct"] < 5.0  # the windowed batch reference fits the scan
-    # the online result must not pass as a clean one when it is off
-    if d["nrmse_pct"] > 1.5 * d["batch"]["nrmse_pct"] + 1.0:
-        assert d["verdict"] != "ok" and any(x["code"] == "far_from_batch" for x in d["flags"])
+    assert d["nrmse_pct"] <= 1.5 * d["batch"]["nrmse_pct"] + 1.0, d
+    assert d["nrmse_a_priori_pct"] <= 1.5 * d["batch"]["nrmse_pct"] + 1.0, d
+    codes = {x["code"]: x["severity"] for x in d["flags"]}
+    assert codes.get("moving_surface") == "warning" and d["verdict"] != "ok"
+
+
+def test_scan_without_tracking_is_flagged_not_reported() -> None:
+    """The same scan with tracking left off (track_after_s beyond the contact): the
+    fixed-origin online result is far off; it must be flagged, never an absurd figure."""
+    from mmt.core.log_estimate import LogEstimateConfig
+
+    rng = np.random.default_rng(7)
+    log = make_log(
+        rng, [Press(hc(K_HC, 0.03 * K_HC, 1.4), 0.006, hold_s=10.0)], 0.001, 0.05,
+        surface_amp_m=0.01, surface_period_s=20.0, scan_speed_m_per_s=0.005,
+    )  # fmt: skip
+    t, p, f, rs = resample_uniform(log.t_s, log.p_m, log.f_N)
+    est = estimate_arrays(t, p, f, rs, cfg=LogEstimateConfig(track_after_s=100.0))
+    d = est.contacts[0].as_dict()
+    assert d["verdict"] != "ok"
+    for v in (d["nrmse_pct"], d["nrmse_a_priori_pct"]):
+        assert v is None or v <= 1000.0
+    bad = {"far_from_batch", "nrmse_high", "diverged", "at_bound"}
+    assert bad & {x["code"] for x in d["flags"]}, d["flags"]
 
 
 def test_cli_units_columns_csv_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -147,3 +174,44 @@ def test_bad_options(
     assert run_estimate([str(path), *argv]) == 2
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_fast_csv_reader_matches_row_reader(tmp_path: Path) -> None:
+    """The numpy fast path and the row-by-row reader give the same arrays and line
+    numbers; a file the fast path cannot take (blank line, quotes) falls back."""
+    from mmt.runtime import log_csv
+
+    log = make_log(np.random.default_rng(2), _presses()[:1], 0.001, 0.05, jitter=0.3)
+    plain = tmp_path / "plain.csv"
+    write_csv(str(plain), log)
+    lines = plain.read_text().splitlines()
+    odd = tmp_path / "odd.csv"
+    odd.write_text("\n".join([lines[0], lines[1], "", f'"{lines[2].split(",")[0]}"'
+                              + lines[2][lines[2].index(","):], *lines[3:]]) + "\n")  # fmt: skip
+    for path in (plain, odd):
+        fast = log_csv.read_log_columns(path)
+        rows = log_csv._read_rows(path)
+        for x, y in zip(fast[:3], rows[:3], strict=True):
+            assert np.array_equal(x, y)
+        assert fast[3] == rows[3]
+    assert log_csv._read_fast(plain, log_csv.LogColumns()) is not None
+    assert log_csv._read_fast(odd, log_csv.LogColumns()) is None
+    assert log_csv.read_log_columns(odd)[3][:3] == [2, 4, 5]
+
+
+@pytest.mark.parametrize("dt_s", [0.001, 0.02], ids=["1kHz", "50Hz"])
+def test_repress_of_another_material_is_flagged(dt_s: float) -> None:
+    """A re-press onto a stiffer material without release: the online estimate carries
+    over from the first press (as on the robot), so it lags the batch optimum; that
+    must show as a flag naming the reason, and the stiffness still ends near the truth."""
+    presses = [Press(kv(12000.0, 20.0), 0.003, repress_next=True), Press(kv(30000.0, 20.0), 0.002)]
+    log = make_log(np.random.default_rng(5), presses, dt_s, 0.05, jitter=0.2)
+    t, p, f, rs = resample_uniform(log.t_s, log.p_m, log.f_N)
+    est = estimate_arrays(t, p, f, rs)
+    assert [c.span.split_from_previous for c in est.contacts] == [False, True]
+    first, second = (c.as_dict() for c in est.contacts)
+    assert first["verdict"] == "ok" and abs(first["kv"]["K"] / 12000.0 - 1) <= 0.02
+    assert abs(second["kv"]["K"] / 30000.0 - 1) <= 0.02
+    assert second["nrmse_pct"] > 1.5 * second["batch"]["nrmse_pct"] + 1.0  # it lags
+    far = [x for x in second["flags"] if x["code"] == "far_from_batch"]
+    assert second["verdict"] != "ok" and far and "re-press" in far[0]["message"]

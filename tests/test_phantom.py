@@ -17,6 +17,7 @@ from mmt.scenarios.phantom import (
     phantom_force_series,
     phantom_markdown,
 )
+from tests._phantom_ref import naive_phantom
 
 DT = 0.001
 N = 3000
@@ -104,6 +105,34 @@ def test_alignment_uses_tick_columns() -> None:
     assert rows[-1] == -1
     fig = phantom_figures(late, master, dt_s=DT, delay_m2s_s=D_M2S * DT)
     assert fig.max_force_N == pytest.approx(3.0)
+
+
+def test_alignment_by_the_tracked_command_survives_drifting_tick_counts() -> None:
+    """Realtime: the master's tick count runs 200 ticks ahead of the slave's (a loaded
+    machine), so the fixed m2s shift judges the wrong slave ticks; the slave's cmd_age_s
+    (negative here) names the command it tracked, and that alignment finds the same
+    figures as the unshifted run. The plain reference (tests/_phantom_ref) agrees."""
+    slave, master = _telemetry()
+    ahead = 200
+    f_ve = np.zeros_like(master["f_ve_N"])
+    f_ve[ahead:] = master["f_ve_N"][:-ahead]  # master tick j + 200 is the old tick j
+    master = {**master, "f_ve_N": f_ve}
+    age = np.full(N, (D_M2S - ahead) * DT)  # slave tick i tracks master tick i + 100
+    age[:30] = np.nan  # no command yet
+    drifted = {**slave, "cmd_age_s": age}
+    wrong = phantom_figures(slave, master, dt_s=DT, delay_m2s_s=D_M2S * DT)
+    assert wrong.max_force_N == pytest.approx(10.0)  # the render of the contact, misjudged
+    fig = phantom_figures(drifted, master, dt_s=DT, delay_m2s_s=D_M2S * DT)
+    assert fig.max_force_N == pytest.approx(3.0)
+    assert fig.ticks_over_threshold == 31
+    assert fig.impulse_Ns == pytest.approx(31 * 3.0 * DT + 10 * 0.3 * DT)
+    rows = align_master_to_slave(drifted, master, DT, D_M2S * DT)
+    assert rows[ahead + 500] == 500 + D_M2S  # the old pairing, whatever the tick counts
+    assert rows[0] == 30 and rows[-1] == N - 1 - D_M2S  # master tick 2999: slave row 2899
+    ref = naive_phantom(drifted, master, D_M2S)
+    assert ref["max_force_N"] == pytest.approx(fig.max_force_N)
+    assert ref["impulse_Ns"] == pytest.approx(fig.impulse_Ns, rel=1e-12)
+    assert ref["ticks_over_threshold"] == fig.ticks_over_threshold
 
 
 def test_false_declarations() -> None:

@@ -16,6 +16,24 @@ for logs). Per axis i, each tick:
 3. **Contact detection with hysteresis** on the filtered force: on when
    ``|f| > force_on_N``; off after ``d·f < force_off_N`` for ``release_time_s``.
    Direction ``d = sign(f)`` at onset.
+   **Persistence (issue 13)**: a detected contact is *tentative* until it has lasted
+   ``confirm_time_s``; only then is it ``confirmed`` (the only contacts the master
+   renders). A tentative contact ends at the first sample with ``d·f < force_off_N``
+   on the first filter stage (half the lag of the second; no ``release_time_s`` wait).
+   Reason: the tool sits on a compliant mount; a jerk of the arm rings it at ≈ 50 Hz
+   (lightly damped), and a wrist sensor whose inertia compensation misses that
+   (slave/sensor.py) reads a force that changes sign within half a period (≈ 10 ms;
+   ≤ 11 ms after the first filter stage, hence ``confirm_time_s`` = 12 ms), while a
+   contact pushes one way for as long as it lasts.
+   After such an abort a new detection waits until the force has been below
+   ``force_off_N`` for ``confirm_time_s`` (a ringing's next lobe would start one the
+   other way). So a ringing transient is dropped within ~11 ms and never
+   confirmed, and a real contact is still *detected* at once (identification starts
+   from the back-tracked onset as before) and confirmed ``confirm_time_s`` later. This
+   is the persistence ("debounce") test of collision/contact detection on manipulators
+   (Haddadin, De Luca & Albu-Schäffer, "Robot collisions: a survey on detection,
+   isolation, and identification", IEEE T-RO 33(6), 2017, sec. on thresholds and
+   filtering), applied to the sign-consistency of the force.
 4. **Onset back-tracking.** A ring buffer keeps the last samples; at detection the onset
    is moved back to the last sample whose ``d·f`` was at the noise floor
    (``force_floor_N``) and the origin is the filtered position there. Both models are
@@ -108,7 +126,7 @@ from mmt.core.models import (
 )
 from mmt.core.sprls import Sprls2, Sprls3, batch_least_squares
 
-__all__ = ["EstimatorConfig", "EstimatorOutput", "HybridEstimator"]
+__all__ = ["EstimatorConfig", "EstimatorOutput", "EstimatorTrace", "HybridEstimator"]
 
 FloatArray = NDArray[np.float64]
 
@@ -137,6 +155,8 @@ class EstimatorConfig:
     force_off_N: float = 0.10
     force_floor_N: float = 0.05
     release_time_s: float = 0.05
+    confirm_time_s: float = 0.012
+    """A detected contact is confirmed after lasting this long (module doc, step 3)."""
     backtrack_time_s: float = 0.15
     origin_refit_ages_s: tuple[float, ...] = (0.05, 0.1, 0.2, 0.35, 0.5, 0.7, 0.9)
     max_origin_shift_m: float = 0.002
@@ -199,7 +219,14 @@ class EstimatorConfig:
             require_positive(name, getattr(self, name))
         require_range("origin_refit_iterations", self.origin_refit_iterations, 1, 200)
         require_range("hc_force_weighting", self.hc_force_weighting, 0.0, 4.0)
-        for name in ("release_time_s", "backtrack_time_s", "switch_delay_s", "beta_kv", "beta_hc"):
+        for name in (
+            "release_time_s",
+            "confirm_time_s",
+            "backtrack_time_s",
+            "switch_delay_s",
+            "beta_kv",
+            "beta_hc",
+        ):
             require_nonnegative(name, getattr(self, name))
         if not self.force_floor_N <= self.force_off_N < self.force_on_N:
             raise ConfigError("force_off_N: need force_floor_N <= force_off_N < force_on_N")
@@ -269,6 +296,26 @@ class EstimatorOutput(NamedTuple):
     f_pred_N: FloatArray
     onset_tick: NDArray[np.int64]
     """Tick of the (back-tracked) contact onset per axis, -1 before the first contact."""
+    confirmed: NDArray[np.bool_]
+    """In contact for at least ``confirm_time_s`` (persistent; module doc, step 3)."""
+
+
+class EstimatorTrace(NamedTuple):
+    """Per-tick record of :meth:`HybridEstimator.update_many` (first axis: tick, then axis).
+
+    The same values :class:`EstimatorOutput` carries tick by tick (``f_pred_kv_N`` /
+    ``f_pred_hc_N`` and ``onset_tick`` left out), as whole arrays.
+    """
+
+    contact: NDArray[np.bool_]
+    origin_m: FloatArray
+    direction: NDArray[np.int8]
+    model: NDArray[np.int8]
+    theta_kv: FloatArray
+    theta_hc: FloatArray
+    penetration_m: FloatArray
+    penetration_rate_m_per_s: FloatArray
+    f_pred_N: FloatArray
 
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
@@ -301,8 +348,10 @@ class _Axis:
         "buf_ok",
         "buf_p",
         "buf_v",
+        "confirmed",
         "contact",
         "decided",
+        "detect_tick",
         "direction",
         "f1",
         "f2",
@@ -317,6 +366,7 @@ class _Axis:
         "p1",
         "p2",
         "p_raw",
+        "quiet_left",
         "refit_next",
         "v",
     )
@@ -333,6 +383,9 @@ class _Axis:
         self.f1 = self.f2 = self.p1 = self.p2 = self.v = self.p_raw = 0.0
         self.last_valid_tick = -1
         self.contact = False
+        self.confirmed = False
+        self.detect_tick = -1
+        self.quiet_left = 0
         self.direction = 0
         self.origin = 0.0
         self.model = MODEL_NONE
@@ -364,6 +417,7 @@ class HybridEstimator:
             self._alpha = 1.0
         self._switch_ticks = round(cfg.switch_delay_s / dt_s)
         self._release_ticks = max(1, round(cfg.release_time_s / dt_s))
+        self._confirm_ticks = round(cfg.confirm_time_s / dt_s)
         self._backtrack_ticks = max(1, round(cfg.backtrack_time_s / dt_s))
         self._refit_ticks = sorted(round(a / dt_s) for a in cfg.origin_refit_ages_s)
         span = max([self._switch_ticks, *self._refit_ticks]) + self._backtrack_ticks + 2
@@ -427,6 +481,105 @@ class HybridEstimator:
         except Exception:  # pragma: no cover - defensive: contract says never raise
             self.internal_errors += 1
             return self._last_out
+
+    def update_many(self, p_W_tip_m: ArrayLike, f_env_N: ArrayLike) -> EstimatorTrace:
+        """Process N samples at once (positions and forces of shape (N, A)).
+
+        Tick for tick the same computation as N calls of :meth:`update` (same state
+        afterwards, same values), without building an :class:`EstimatorOutput` per tick:
+        the lean path for offline re-runs of logs, where the per-tick output arrays cost
+        as much as the estimation itself. Non-finite values are missing samples, as in
+        :meth:`update`; raises only on a wrong shape.
+        """
+        p = np.asarray(p_W_tip_m, dtype=np.float64).reshape(-1, self.n_axes)
+        f = np.asarray(f_env_N, dtype=np.float64).reshape(-1, self.n_axes)
+        if p.shape != f.shape:
+            raise ConfigError(f"update_many: shapes differ, {p.shape} vs {f.shape}")
+        a = self.n_axes
+        org, k0, k1, h0, h1, h2, pen_l, rate_l, fsel_l = ([] for _ in range(9))
+        con_l: list[bool] = []
+        dir_l: list[int] = []
+        mod_l: list[int] = []
+        axes = self._axes
+        tick_axis = self._tick_axis
+        buf_tick = self._buf_tick
+        n_buf = self._buf_len
+        ps_all: list[list[float]] = p.tolist()
+        fs_all: list[list[float]] = f.tolist()
+        for ps, fs in zip(ps_all, fs_all, strict=True):
+            self.tick += 1
+            k = self.tick
+            slot = k % n_buf
+            buf_tick[slot] = k
+            for i in range(a):
+                ax = axes[i]
+                pr, rt, _fk, _fh, fsel = tick_axis(i, ax, k, slot, ps[i], fs[i])
+                con_l.append(ax.contact)
+                dir_l.append(ax.direction)
+                mod_l.append(ax.model)
+                org.append(ax.origin)
+                kv, hc = ax.kv, ax.hc
+                k0.append(kv.t0)
+                k1.append(kv.t1)
+                h0.append(hc.t0)
+                h1.append(hc.t1)
+                h2.append(hc.t2)
+                pen_l.append(pr)
+                rate_l.append(rt)
+                fsel_l.append(fsel)
+        self._quiet_out = None
+        n = p.shape[0]
+
+        def arr(x: list[float]) -> FloatArray:
+            return np.array(x, dtype=np.float64).reshape(n, a)
+
+        return EstimatorTrace(
+            contact=np.array(con_l, dtype=np.bool_).reshape(n, a),
+            origin_m=arr(org),
+            direction=np.array(dir_l, dtype=np.int8).reshape(n, a),
+            model=np.array(mod_l, dtype=np.int8).reshape(n, a),
+            theta_kv=np.stack((arr(k0), arr(k1)), axis=2),
+            theta_hc=np.stack((arr(h0), arr(h1), arr(h2)), axis=2),
+            penetration_m=arr(pen_l),
+            penetration_rate_m_per_s=arr(rate_l),
+            f_pred_N=arr(fsel_l),
+        )
+
+    # ------------------------------------------------------------------ seeding
+    def prime_filters(self, axis: int, p_m: float, f_N: float) -> None:
+        """Start the axis's signal filters at (p, f) instead of at the next sample.
+
+        For a run that starts mid-log: a filter started at one noisy sample makes a
+        transient that, at high rates (on-threshold below one raw noise σ), is a
+        contact on its own; primed with, e.g., the median of the first samples the run
+        starts as if it had been running. Effective only before the axis's first sample.
+        """
+        ax = self._axes[axis]
+        if ax.init:
+            return
+        ax.f1 = ax.f2 = float(f_N)
+        ax.p1 = ax.p2 = ax.p_raw = float(p_m)
+        ax.v = 0.0
+        ax.init = True
+        ax.last_valid_tick = self.tick
+
+    def set_origin(self, axis: int, origin_m: float, refit_models: bool = True) -> bool:
+        """Replace the contact origin of an axis in contact (clamped like a refit).
+
+        ``refit_models``: re-initialise both models over the buffered contact with the
+        new origin, as an origin refit does; ``False`` keeps θ and P (tracking a surface
+        that moves under a sustained contact: the law is the same, only the origin
+        moved). Returns False (nothing done) when the axis is not in contact or the
+        value is not finite.
+        """
+        ax = self._axes[axis]
+        if not ax.contact or not math.isfinite(origin_m):
+            return False
+        lim = self.cfg.max_abs_position_m
+        ax.origin = min(max(float(origin_m), -lim), lim)
+        if refit_models:
+            self._rerun(axis)
+        return True
 
     def _coerce(self, x: ArrayLike) -> list[float]:
         if type(x) is np.ndarray and x.shape == (self.n_axes,) and x.dtype == np.float64:
@@ -513,19 +666,29 @@ class HybridEstimator:
         ax.buf_v[slot] = v
         ax.buf_ok[slot] = ok
         # --- contact detection with hysteresis
-        starting = ok and not ax.contact and abs(ff) > cfg.force_on_N
+        if ax.quiet_left and ok:  # after an aborted tentative contact (module doc, 3.)
+            ax.quiet_left = ax.quiet_left - 1 if abs(ff) < cfg.force_off_N else self._confirm_ticks
+        starting = ok and not ax.contact and not ax.quiet_left and abs(ff) > cfg.force_on_N
         if starting:
             self._start_contact(i)
         d = float(ax.direction)
         df = d * ff
         if ax.contact:
             if ok:
-                ax.low_count = ax.low_count + 1 if df < cfg.force_off_N else 0
-            if ax.low_count >= self._release_ticks:
+                # tentative: judged on the first filter stage (half the lag: a ringing
+                # lobe ends sooner there, a contact's force rises monotonically anyway)
+                low = (df if ax.confirmed else d * ax.f1) < cfg.force_off_N
+                ax.low_count = ax.low_count + 1 if low else 0
+            if ax.low_count >= (self._release_ticks if ax.confirmed else 1):
+                if not ax.confirmed:
+                    ax.quiet_left = self._confirm_ticks
                 ax.contact = False
+                ax.confirmed = False
                 ax.model = MODEL_NONE
                 ax.decided = False
                 ax.low_count = 0
+            elif not ax.confirmed and k - ax.detect_tick >= self._confirm_ticks:
+                ax.confirmed = True
         elif ok:
             ax.low_count = 0
         contact = ax.contact
@@ -614,6 +777,7 @@ class HybridEstimator:
             f_pred_hc_N=arr[o + 3 * a : o + 4 * a],
             f_pred_N=arr[o + 4 * a : o + 5 * a],
             onset_tick=_read_only(np.array([ax.onset_tick for ax in axes], dtype=np.int64)),
+            confirmed=_read_only(np.array([ax.confirmed for ax in axes], dtype=np.bool_)),
         )
         self._last_out = out
         return out
@@ -657,6 +821,8 @@ class HybridEstimator:
             if d * buf_f[slot] <= cfg.force_floor_N:
                 break
         ax.contact = True
+        ax.confirmed = self._confirm_ticks == 0
+        ax.detect_tick = k
         ax.direction = d
         ax.origin = origin
         ax.onset_tick = onset

@@ -9,10 +9,12 @@ it (:func:`mmt.schemes.registry.register`). The nodes compose it per tick::
     latest  = newest reply by its ``tick``      (newest by ``tick`` → the command shaper)
     out = half.step(latest, arrived, f_h, τ_h)  d = half.desired(k, cmd, prev_step)
       (handle pose/twist, wrench to render)       (pose to track; re-engage limits it)
-    node: brake, workspace → half.constrain()   st = robot tick toward d
-    send half.command(seq, k, t_s, out, f_h,    send half.reply(seq, k, t_s, st)
-                      τ_h)
+    node: brake, workspace → half.constrain()   st = robot tick toward half.servo(d')
+    send half.command(seq, k, t_s, out, f_h,      (d' = d after re-engage; MMT: the
+                      τ_h)                          command shaper's limiter)
+                                                send half.reply(seq, k, t_s, st)
     link lost: half.link_lost(), the brake;     link lost: half.hold() every held tick
+                                                  (the pose to hold, or None: the last)
     release when half.settled (and, if
     scheme.brake_waits_for_slave, after the
     slave reported its tip back at the braked pose)
@@ -27,14 +29,16 @@ field is the scheme's business, e.g. wave variables or energies of a passivity s
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from mmt.core.admittance import AdmittanceConfig, AdmittanceState, VecLike
+from mmt.core.deadband import DeadbandConfig
 from mmt.core.estimator import EstimatorOutput
 from mmt.master.virtual_env import VirtualEnvConfig
 from mmt.transport.messages import EnvironmentEstimate, Message
@@ -44,6 +48,8 @@ if TYPE_CHECKING:  # the slave's robot stack (MuJoCo) is not loaded for a type
     from mmt.slave.teleoperator import SlaveStep
 
 __all__ = [
+    "NO_ACTIVITY",
+    "Activity",
     "ControllerKind",
     "Desired",
     "MasterHalf",
@@ -99,6 +105,7 @@ class MasterSetup:
     virtual_env: VirtualEnvConfig
     p_W_tip_m: Vec3
     quat_W_tool_wxyz: Quat
+    params: Any = None  # the scheme's parameters (``Scheme.params_type``), None: defaults
 
 
 @dataclass(frozen=True)
@@ -115,6 +122,8 @@ class SlaveSetup:
     quat_W_tool_wxyz: Quat
     guard: ContactGuard
     shaper: Any
+    deadband: DeadbandConfig = field(default_factory=DeadbandConfig)  # the reply stream
+    params: Any = None  # the scheme's parameters (``Scheme.params_type``), None: defaults
 
 
 class Desired(NamedTuple):
@@ -182,11 +191,17 @@ class SlaveHalf(Protocol):
         """The pose to track at tick ``k`` from the newest command ``cmd`` (link up)."""
         ...
 
-    def hold(self) -> None:
-        """A tick with the link down (after the first step): the slave holds its pose."""
+    def servo(self, d: Desired) -> Desired:
+        """The reference's last stage, after re-engagement: what the robot tracks this
+        tick (MMT: the command shaper's limiter; a scheme without one returns ``d``)."""
         ...
 
-    def reply(self, seq: int, tick: int, t_s: float, st: SlaveStep) -> Message:
+    def hold(self) -> Desired | None:
+        """A tick with the link down (after the first step): the pose to track while
+        holding (MMT: the limiter coming to rest), None: the robot holds its last one."""
+        ...
+
+    def reply(self, seq: int, tick: int, t_s: float, st: SlaveStep) -> Message | None:
         """The message sent to the master this tick (of the scheme's ``reply_type``)."""
         ...
 
@@ -199,6 +214,10 @@ class Scheme:
     once the slave reported its tip back at the braked pose (MMT: the VE is the slave's
     model, handle and slave must agree before the operator moves on); False: as soon as the
     link is back and :attr:`MasterHalf.settled` (the force-exchange baseline).
+
+    ``params_type``: the frozen dataclass of the scheme's parameters, read from the
+    scenario's ``[schemes.<name>]`` table (:func:`mmt.core.configio.from_dict`, strict);
+    None: the scheme has none (a table for it is refused).
     """
 
     name: str
@@ -209,6 +228,19 @@ class Scheme:
     brake_waits_for_slave: bool
     master: Callable[[MasterSetup], MasterHalf]
     slave: Callable[[SlaveSetup], SlaveHalf]
+    params_type: type[Any] | None = None
+
+
+class Activity(NamedTuple):
+    """A passivity scheme's own observer and controller action at one port, one tick
+    (per world axis; the nodes log it as ``scheme_observer_J`` / ``scheme_pc``)."""
+
+    observer_J: Vec3  # the scheme's passivity observer at this port (≥ 0: passive)
+    pc: Vec3  # the passivity controller's action (master: damping N·s/m; slave: m withheld)
+
+
+#: what a half without a passivity observer/controller reports (NaN: "has none")
+NO_ACTIVITY = Activity((math.nan, math.nan, math.nan), (math.nan, math.nan, math.nan))
 
 
 def estimate_message(
@@ -226,5 +258,6 @@ def estimate_message(
         contact=e.contact,
         origin_m=e.origin_m,
         direction=e.direction,
+        confirmed=e.confirmed,
         **optional,
     )

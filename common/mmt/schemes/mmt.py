@@ -11,10 +11,15 @@ loss the VE fades out; the node's brake holds the handle and (``brake_waits_for_
 releases it once the slave is back at the braked pose and the VE has blended the new
 estimate in (:attr:`MmtMaster.settled`).
 
-Slave, per tick: the command shaper's pose (the newest command, extrapolated from its
-arrival, :mod:`mmt.slave.command_shaper`), limited by the first-contact guard
-(:mod:`mmt.slave.contact_guard`), is tracked; the reply is the estimator's
-EnvironmentEstimate with the measured wrench and tip pose.
+Slave, per tick: the command shaper's target (the master's pose one mean link lag ago,
+from the newest command and its velocity, :mod:`mmt.slave.command_shaper`), limited by the
+first-contact guard (:mod:`mmt.slave.contact_guard`), then (after the node's re-engage)
+the shaper's velocity/acceleration limiter (:meth:`MmtSlave.servo`; on link loss it comes
+to rest within the limits, :meth:`MmtSlave.hold`) is tracked; the reply is the
+estimator's EnvironmentEstimate with the measured wrench and tip pose and the contacts it
+confirmed as persistent (issue 13: the master renders only those), filtered by the
+perceptual deadband (:mod:`mmt.core.deadband`; off unless the scenario's ``[deadband]``
+sets a JND): between the estimates it lets through, a heartbeat keeps the link alive.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mmt.core.admittance import Admittance, AdmittanceConfig, AdmittanceState, VecLike
+from mmt.core.deadband import Deadband, Send
 from mmt.master.virtual_env import VirtualEnvironment
 from mmt.schemes.base import (
     Desired,
@@ -36,7 +42,7 @@ from mmt.schemes.base import (
     estimate_message,
 )
 from mmt.schemes.registry import register
-from mmt.transport.messages import EnvironmentEstimate, PoseCommand
+from mmt.transport.messages import EnvironmentEstimate, Heartbeat, PoseCommand
 
 if TYPE_CHECKING:  # the slave's robot stack (MuJoCo) is not loaded for a type
     from mmt.slave.teleoperator import SlaveStep
@@ -146,6 +152,8 @@ class MmtSlave:
     def __init__(self, setup: SlaveSetup) -> None:
         self.guard = setup.guard
         self.shaper = setup.shaper
+        self.deadband = Deadband(setup.deadband, setup.dt_s)
+        self._q: Any = None  # the orientation last tracked (held on link loss)
 
     def desired(self, k: int, cmd: PoseCommand, prev: SlaveStep | None) -> Desired:
         p_des, v_des = self.shaper.target(k)
@@ -160,10 +168,29 @@ class MmtSlave:
             p_des = p_g
         return Desired(p_des, cmd.quat_W_tool_wxyz, v_des, cmd.omega_W_rad_per_s)
 
-    def hold(self) -> None:
-        """Nothing to do: the robot holds, the estimator goes on."""
+    def servo(self, d: Desired) -> Desired:
+        """The shaper's limiter, last (|v| ≤ V, |a| ≤ A per axis; in-limit input passes
+        bit for bit: :meth:`mmt.slave.command_shaper.CommandShaper.shape`)."""
+        p, v = self.shaper.shape(d.p_W_tip_m)
+        self._q = d.quat_W_tool_wxyz
+        return Desired(p, d.quat_W_tool_wxyz, v, d.omega_W_rad_per_s)
 
-    def reply(self, seq: int, tick: int, t_s: float, st: SlaveStep) -> EnvironmentEstimate:
+    def hold(self) -> Desired | None:
+        """Link lost: the limiter comes to rest within its limits (no step to zero speed);
+        before any tracked pose the robot holds as it is (None)."""
+        if self._q is None:
+            return None
+        p, v = self.shaper.hold()
+        return Desired(p, self._q, v, np.zeros(3))
+
+    def reply(
+        self, seq: int, tick: int, t_s: float, st: SlaveStep
+    ) -> EnvironmentEstimate | Heartbeat | None:
+        send = self.deadband.decide(tick, st.estimate)
+        if send is Send.HEARTBEAT:
+            return Heartbeat(seq=seq, tick=tick, t_s=t_s, role="slave")
+        if send is Send.NOTHING:
+            return None
         return estimate_message(
             seq,
             tick,

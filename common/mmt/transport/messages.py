@@ -37,12 +37,16 @@ __all__ = [
     "Hello",
     "Message",
     "PoseCommand",
+    "TdpaCommand",
+    "TdpaReply",
     "Telemetry",
+    "WaveCommand",
+    "WaveReply",
     "decode",
     "encode",
 ]
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 6
 """Bumped whenever a message layout or meaning changes; checked by decode and handshake."""
 
 MAX_MESSAGE_BYTES = 4096
@@ -66,6 +70,9 @@ _LIMITS = {
     "stiffness": 1e9,  # N/m (KV K) or |ln K| / B bounds below
     "damping": 1e7,  # N s/m
     "b_over_k": 1e3,  # s
+    "wave": 1e5,  # √W (wave variable u or v)
+    "wave_integral": 1e8,  # √W·s (Σ u dt)
+    "energy_J": 1e9,  # cumulative port energy (≥ 0)
 }
 
 Role = Literal["master", "slave"]
@@ -166,6 +173,9 @@ class EnvironmentEstimate(_Base):
     ``direction`` (3,) int8 in {-1, 0, +1}; ``f_measured_N`` / ``tau_measured_Nm`` for the
     force-exchange baseline (or diagnostics). ``p_W_tip_m`` / ``quat_W_tool_wxyz``: the
     slave's measured tool-tip pose (a master that joins a running slave starts there).
+    ``confirmed`` (3,) bool (schema 6): the contact on that axis has persisted (the
+    estimator's persistence test, issue 13); the master renders only confirmed contacts.
+    Decoding rejects ``confirmed`` without ``contact``.
     """
 
     TAG: ClassVar[str] = "EnvironmentEstimate"
@@ -182,9 +192,11 @@ class EnvironmentEstimate(_Base):
     tau_measured_Nm: F64 | None = None
     p_W_tip_m: F64 | None = None
     quat_W_tool_wxyz: F64 | None = None
+    confirmed: B8 = dataclasses.field(default_factory=lambda: np.zeros(3, dtype=np.bool_))
 
     def __post_init__(self) -> None:
         s = object.__setattr__
+        s(self, "confirmed", _freeze(self.confirmed, np.bool_, (3,)))
         if self.p_W_tip_m is not None:
             s(self, "p_W_tip_m", _freeze(self.p_W_tip_m, np.float64, (3,)))
         if self.quat_W_tool_wxyz is not None:
@@ -245,10 +257,135 @@ class Telemetry(_Base):
     rx_messages: int = 0
 
 
-Message = PoseCommand | EnvironmentEstimate | Heartbeat | Hello | Telemetry
+def _pose_fields(obj: Any) -> None:
+    """Freeze the pose/twist fields every scheme's command carries."""
+    s = object.__setattr__
+    s(obj, "p_W_tip_m", _freeze(obj.p_W_tip_m, np.float64, (3,)))
+    s(obj, "quat_W_tool_wxyz", _freeze(obj.quat_W_tool_wxyz, np.float64, (4,)))
+    s(obj, "v_W_tip_m_per_s", _freeze(obj.v_W_tip_m_per_s, np.float64, (3,)))
+    s(obj, "omega_W_rad_per_s", _freeze(obj.omega_W_rad_per_s, np.float64, (3,)))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WaveCommand(_Base):
+    """Master → slave of the ``wave`` scheme (:mod:`mmt.core.wave`) at ``tick``.
+
+    ``u_wave`` (3,) the forward wave ``u = (b ẋ_m + F_m)/√(2b)`` per world axis (√W),
+    ``u_integral`` (3,) its running integral ``Σ u dt`` (√W·s: drift-free positions, loss
+    recovery). The handle's pose/twist: the slave tracks its orientation (the wave acts
+    on the three translational axes only) and the telemetry shows it.
+    """
+
+    TAG: ClassVar[str] = "WaveCommand"
+    seq: int
+    tick: int
+    t_s: float
+    p_W_tip_m: F64
+    quat_W_tool_wxyz: F64
+    v_W_tip_m_per_s: F64
+    omega_W_rad_per_s: F64
+    u_wave: F64
+    u_integral: F64
+
+    def __post_init__(self) -> None:
+        _pose_fields(self)
+        object.__setattr__(self, "u_wave", _freeze(self.u_wave, np.float64, (3,)))
+        object.__setattr__(self, "u_integral", _freeze(self.u_integral, np.float64, (3,)))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WaveReply(_Base):
+    """Slave → master of the ``wave`` scheme at ``tick``: the returning wave
+    ``v = (b ẋ_s − F_s)/√(2b)`` and its integral (as :class:`WaveCommand`), and the
+    slave's measured tool-tip pose (the master's join and brake read it)."""
+
+    TAG: ClassVar[str] = "WaveReply"
+    seq: int
+    tick: int
+    t_s: float
+    v_wave: F64
+    v_integral: F64
+    p_W_tip_m: F64
+    quat_W_tool_wxyz: F64
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "v_wave", _freeze(self.v_wave, np.float64, (3,)))
+        s(self, "v_integral", _freeze(self.v_integral, np.float64, (3,)))
+        s(self, "p_W_tip_m", _freeze(self.p_W_tip_m, np.float64, (3,)))
+        s(self, "quat_W_tool_wxyz", _freeze(self.quat_W_tool_wxyz, np.float64, (4,)))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TdpaCommand(_Base):
+    """Master → slave of the ``tdpa`` scheme (:mod:`mmt.core.tdpa`) at ``tick``: the
+    handle's pose/twist (the slave's position reference) and ``energy_in_J`` (3,), the
+    cumulative energy that entered the channel at the master's port per axis (J, ≥ 0,
+    non-decreasing: the time-delay power network's energy that travels with the data)."""
+
+    TAG: ClassVar[str] = "TdpaCommand"
+    seq: int
+    tick: int
+    t_s: float
+    p_W_tip_m: F64
+    quat_W_tool_wxyz: F64
+    v_W_tip_m_per_s: F64
+    omega_W_rad_per_s: F64
+    energy_in_J: F64
+
+    def __post_init__(self) -> None:
+        _pose_fields(self)
+        object.__setattr__(self, "energy_in_J", _freeze(self.energy_in_J, np.float64, (3,)))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TdpaReply(_Base):
+    """Slave → master of the ``tdpa`` scheme at ``tick``: the measured contact force at
+    the tip (world axes, force on the tool), ``energy_in_J`` (3,) at the slave's port
+    (as :class:`TdpaCommand`) and the slave's measured tool-tip pose."""
+
+    TAG: ClassVar[str] = "TdpaReply"
+    seq: int
+    tick: int
+    t_s: float
+    f_measured_N: F64
+    energy_in_J: F64
+    p_W_tip_m: F64
+    quat_W_tool_wxyz: F64
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "f_measured_N", _freeze(self.f_measured_N, np.float64, (3,)))
+        s(self, "energy_in_J", _freeze(self.energy_in_J, np.float64, (3,)))
+        s(self, "p_W_tip_m", _freeze(self.p_W_tip_m, np.float64, (3,)))
+        s(self, "quat_W_tool_wxyz", _freeze(self.quat_W_tool_wxyz, np.float64, (4,)))
+
+
+Message = (
+    PoseCommand
+    | EnvironmentEstimate
+    | Heartbeat
+    | Hello
+    | Telemetry
+    | WaveCommand
+    | WaveReply
+    | TdpaCommand
+    | TdpaReply
+)
 _M = TypeVar("_M", bound=_Base)
 _TYPES: dict[str, type[Any]] = {
-    c.TAG: c for c in (PoseCommand, EnvironmentEstimate, Heartbeat, Hello, Telemetry)
+    c.TAG: c
+    for c in (
+        PoseCommand,
+        EnvironmentEstimate,
+        Heartbeat,
+        Hello,
+        Telemetry,
+        WaveCommand,
+        WaveReply,
+        TdpaCommand,
+        TdpaReply,
+    )
 }
 
 
@@ -417,6 +554,10 @@ def _dec_estimate(f: list[Any]) -> EnvironmentEstimate:
                 raise MessageError(f"theta_hc[{i}]: negative B/K for selected HC")
             if not 0.5 <= n <= 3.0:
                 raise MessageError(f"theta_hc[{i}]: n outside [0.5, 3]")
+    contact = _bools(f[6], "contact", 3)
+    confirmed = _bools(f[13], "confirmed", 3)
+    if any(c and not t for c, t in zip(confirmed, contact, strict=True)):
+        raise MessageError("confirmed: set on an axis without contact")
     return _validated(
         EnvironmentEstimate,
         seq=_int(f[0], "seq"),
@@ -425,13 +566,14 @@ def _dec_estimate(f: list[Any]) -> EnvironmentEstimate:
         model=_frozen(model, np.int8),
         theta_kv=_frozen(kv, np.float64).reshape(3, 2),
         theta_hc=_frozen(hc, np.float64).reshape(3, 3),
-        contact=_frozen(_bools(f[6], "contact", 3), np.bool_),
+        contact=_frozen(contact, np.bool_),
         origin_m=_vec(f[7], "origin_m", 3, L["pos_m"]),
         direction=_frozen(_ints(f[8], "direction", 3, (-1, 0, 1)), np.int8),
         f_measured_N=_opt_vec(f[9], "f_measured_N", 3, L["force_N"]),
         tau_measured_Nm=_opt_vec(f[10], "tau_measured_Nm", 3, L["torque_Nm"]),
         p_W_tip_m=_opt_vec(f[11], "p_W_tip_m", 3, L["pos_m"]),
         quat_W_tool_wxyz=_opt_quat(f[12]),
+        confirmed=_frozen(confirmed, np.bool_),
     )
 
 
@@ -469,12 +611,84 @@ def _dec_telemetry(f: list[Any]) -> Telemetry:
     )
 
 
+def _energies(v: Any, name: str) -> F64:
+    """Cumulative port energies: finite, 0 ≤ E ≤ bound (an energy that entered is ≥ 0)."""
+    e = _floats(v, name, 3, _LIMITS["energy_J"])
+    if any(x < 0 for x in e):
+        raise MessageError(f"{name}: negative energy")
+    return _frozen(e, np.float64)
+
+
+def _pose_twist(f: list[Any]) -> dict[str, Any]:
+    """The pose/twist fields 3-6 of a scheme command, checked."""
+    L = _LIMITS
+    return {
+        "p_W_tip_m": _vec(f[3], "p_W_tip_m", 3, L["pos_m"]),
+        "quat_W_tool_wxyz": _quat(f[4]),
+        "v_W_tip_m_per_s": _vec(f[5], "v_W_tip_m_per_s", 3, L["vel_m_per_s"]),
+        "omega_W_rad_per_s": _vec(f[6], "omega_W_rad_per_s", 3, L["omega_rad_per_s"]),
+    }
+
+
+def _head(f: list[Any]) -> dict[str, Any]:
+    return {
+        "seq": _int(f[0], "seq"),
+        "tick": _int(f[1], "tick"),
+        "t_s": _float(f[2], "t_s", _LIMITS["t_s"]),
+    }
+
+
+def _dec_wave_command(f: list[Any]) -> WaveCommand:
+    L = _LIMITS
+    return _validated(
+        WaveCommand,
+        **_head(f),
+        **_pose_twist(f),
+        u_wave=_vec(f[7], "u_wave", 3, L["wave"]),
+        u_integral=_vec(f[8], "u_integral", 3, L["wave_integral"]),
+    )
+
+
+def _dec_wave_reply(f: list[Any]) -> WaveReply:
+    L = _LIMITS
+    return _validated(
+        WaveReply,
+        **_head(f),
+        v_wave=_vec(f[3], "v_wave", 3, L["wave"]),
+        v_integral=_vec(f[4], "v_integral", 3, L["wave_integral"]),
+        p_W_tip_m=_vec(f[5], "p_W_tip_m", 3, L["pos_m"]),
+        quat_W_tool_wxyz=_quat(f[6]),
+    )
+
+
+def _dec_tdpa_command(f: list[Any]) -> TdpaCommand:
+    return _validated(
+        TdpaCommand, **_head(f), **_pose_twist(f), energy_in_J=_energies(f[7], "energy_in_J")
+    )
+
+
+def _dec_tdpa_reply(f: list[Any]) -> TdpaReply:
+    L = _LIMITS
+    return _validated(
+        TdpaReply,
+        **_head(f),
+        f_measured_N=_vec(f[3], "f_measured_N", 3, L["force_N"]),
+        energy_in_J=_energies(f[4], "energy_in_J"),
+        p_W_tip_m=_vec(f[5], "p_W_tip_m", 3, L["pos_m"]),
+        quat_W_tool_wxyz=_quat(f[6]),
+    )
+
+
 _DECODERS: dict[str, Any] = {
     "PoseCommand": _dec_pose,
     "EnvironmentEstimate": _dec_estimate,
     "Heartbeat": _dec_heartbeat,
     "Hello": _dec_hello,
     "Telemetry": _dec_telemetry,
+    "WaveCommand": _dec_wave_command,
+    "WaveReply": _dec_wave_reply,
+    "TdpaCommand": _dec_tdpa_command,
+    "TdpaReply": _dec_tdpa_reply,
 }
 _NFIELDS = {tag: len(dataclasses.fields(cls)) for tag, cls in _TYPES.items()}
 

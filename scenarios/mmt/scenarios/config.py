@@ -20,10 +20,11 @@ from typing import Any
 
 from mmt import schemes
 from mmt.core.admittance import AdmittanceConfig
-from mmt.core.configio import from_dict, require_positive, to_dict
+from mmt.core.configio import from_dict, require_nonnegative, require_positive, to_dict
+from mmt.core.deadband import DeadbandConfig
 from mmt.core.errors import ConfigError
 from mmt.master.node import MasterNodeConfig
-from mmt.master.operators import OperatorScript
+from mmt.master.operators import OperatorScript, OperatorSegment
 from mmt.master.virtual_env import VirtualEnvConfig
 from mmt.scenarios.evaluation import StabilityConfig
 from mmt.schemes import ControllerKind
@@ -37,6 +38,7 @@ __all__ = [
     "MasterConfig",
     "ScenarioConfig",
     "SweepConfig",
+    "SweepScript",
     "load_scenario_file",
 ]
 
@@ -61,11 +63,40 @@ class MasterConfig:
 
 
 @dataclass(frozen=True)
+class SweepScript:
+    """One operator script of a sweep grid (``[[sweep.scripts]]``): a name (the grid label,
+    usually the object it presses on) and its segments; the scenario's hand parameters
+    (impedance, tremor) are kept."""
+
+    name: str
+    segments: tuple[OperatorSegment, ...]
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ConfigError("name: must not be empty")
+        if not self.segments:
+            raise ConfigError(f"{self.name}: segments must not be empty")
+
+
+@dataclass(frozen=True)
 class SweepConfig:
-    """Grid of ``mmt sweep``: round-trip delays (split evenly per direction) × controllers."""
+    """Grid of ``mmt sweep``: scripts × controllers × round-trip delays (split evenly per
+    direction) × seeds.
+
+    ``controllers`` empty: every registered scheme (:func:`mmt.schemes.names`), so a new
+    scheme joins the sweep without editing it. ``scripts`` empty: the scenario's own
+    operator script. ``seeds`` empty: the scenario's seed alone. Every ``hold`` segment
+    lasts at least ``hold_min_s + hold_round_trips · round trip`` at each delay: the master
+    learns what the slave felt a round trip after the slave felt it, so a fixed hold would
+    leave the long delays no settled window to judge.
+    """
 
     round_trip_delays_ms: tuple[float, ...] = (0.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
-    controllers: tuple[ControllerKind, ...] = ("mmt", "admittance_ff")
+    controllers: tuple[ControllerKind, ...] = ()
+    scripts: tuple[SweepScript, ...] = ()
+    seeds: tuple[int, ...] = ()
+    hold_min_s: float = 0.0
+    hold_round_trips: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.round_trip_delays_ms:
@@ -73,10 +104,23 @@ class SweepConfig:
         for d in self.round_trip_delays_ms:
             if not (math.isfinite(d) and d >= 0):
                 raise ConfigError(f"round_trip_delays_ms: must be >= 0, got {d!r}")
-        if not self.controllers:
-            raise ConfigError("controllers: must not be empty")
         for c in self.controllers:
             schemes.get(c)  # a one-line ConfigError naming the known schemes
+        names = [s.name for s in self.scripts]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"scripts: names must be unique, got {names}")
+        if len(set(self.seeds)) != len(self.seeds) or any(s < 0 for s in self.seeds):
+            raise ConfigError(f"seeds: must be distinct and >= 0, got {list(self.seeds)}")
+        require_nonnegative("hold_min_s", self.hold_min_s)
+        require_nonnegative("hold_round_trips", self.hold_round_trips)
+
+    def controller_names(self) -> tuple[str, ...]:
+        """The controllers swept: the listed ones, or every registered scheme."""
+        return tuple(self.controllers) if self.controllers else schemes.names()
+
+    def hold_s(self, round_trip_ms: float) -> float:
+        """The shortest hold at ``round_trip_ms``."""
+        return self.hold_min_s + self.hold_round_trips * round_trip_ms / 1e3
 
 
 @dataclass(frozen=True)
@@ -95,9 +139,13 @@ class ScenarioConfig:
     master: MasterConfig = field(default_factory=MasterConfig)
     stability: StabilityConfig = field(default_factory=StabilityConfig)
     sweep: SweepConfig | None = None
+    deadband: DeadbandConfig = field(default_factory=DeadbandConfig)
+    schemes: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         schemes.get(self.controller)  # a one-line ConfigError naming the known schemes
+        for name in self.schemes:
+            _scheme_params(name, self.schemes[name])  # every table valid, used or not
         if self.duration_s < 0 or not math.isfinite(self.duration_s):
             raise ConfigError(f"duration_s: must be >= 0, got {self.duration_s!r}")
         require_positive("dt_s", self.dt_s)
@@ -124,6 +172,11 @@ class ScenarioConfig:
         text = json.dumps(to_dict(self), sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
+    def scheme_params(self) -> Any:
+        """The selected controller's parameters (``[schemes.<controller>]``; None: the
+        scheme has none, or its defaults when the table is absent)."""
+        return _scheme_params(self.controller, self.schemes.get(self.controller, {}))
+
     def master_node_config(self) -> MasterNodeConfig:
         """The master process's share of the scenario."""
         cc = self.slave.controller
@@ -140,6 +193,7 @@ class ScenarioConfig:
             initial_quat_wxyz=self.slave.initial_quat_wxyz,
             workspace_lower_m=cc.workspace_lower_m,
             workspace_upper_m=cc.workspace_upper_m,
+            params=self.scheme_params(),
         )
 
     def slave_node_config(self) -> SlaveNodeConfig:
@@ -150,6 +204,8 @@ class ScenarioConfig:
             slave=self.slave,
             guard=self.slave_guard,
             admittance=self.master.admittance,
+            deadband=self.deadband,
+            params=self.scheme_params(),
         )
 
     def with_overrides(
@@ -181,6 +237,19 @@ class ScenarioConfig:
                 raise ConfigError(f"--duration: must be > 0, got {duration_s!r}")
             cfg = dataclasses.replace(cfg, duration_s=duration_s)
         return from_dict(ScenarioConfig, to_dict(cfg))
+
+
+def _scheme_params(name: str, table: dict[str, Any]) -> Any:
+    """``[schemes.<name>]`` parsed into the scheme's ``params_type`` (strict, one line)."""
+    try:
+        sch = schemes.get(name)
+    except ConfigError as err:
+        raise ConfigError(f"schemes.{name}: {err}") from None
+    if sch.params_type is None:
+        if table:
+            raise ConfigError(f"schemes.{name}: this controller has no parameters")
+        return None
+    return from_dict(sch.params_type, table, f"schemes.{name}")
 
 
 def parse_delay_arg(text: str) -> tuple[float, float]:

@@ -1,37 +1,96 @@
-"""The slave's command intake and the pose it asks for between commands.
+"""Slave command shaping: the pose commands that arrive over the link → a smooth tool-tip
+reference within the arm's velocity and acceleration limits (issue 13).
 
-Commands arrive late, jittered, reordered or not at all for a while. The shaper keeps the
-newest command by the master's tick (a reordered older one is dropped; one with the same
-tick replaces it) and remembers the slave tick ``k_rx`` at which the newest *new* tick
-arrived. Between commands it follows the last command's velocity for up to
-:data:`EXTRAPOLATE_S` instead of standing still and then jumping (no jerks that the wrist
-sensor would see as inertial force)::
+Why: the commands arrive irregularly (jitter, loss bursts, reordering, duplicates, a late
+tick of either process). Tracking "the newest command" turns every such irregularity into
+a step of the reference (5–67 mm in one tick were measured); the arm's acceleration then
+rings the compliant tool mount and the wrist sensor reads a force without contact.
+Two pure stages, per world axis (no I/O, no clock; ``dt`` = the control period ``T``):
 
-    age   = min((k − k_rx) · dt, EXTRAPOLATE_S)
-    p_des = p_cmd + v_cmd · age,   v_des = v_cmd
+0. **Intake** (:meth:`CommandShaper.on_command`): the newest command by the master's tick
+   is kept (a reordered older one is dropped; one with the same tick replaces it); each
+   command with a new newest tick updates the lag estimate below. :meth:`restart`: a new
+   master process (its ticks start again at 0; the lag is forgotten).
 
-The gap counts from the command's *arrival*: a constant delay is not predicted away (the
-command is tracked as the master sent it, d ticks late).
+1. **Target reconstruction** (:meth:`CommandShaper.target`). Each command is a sample
+   ``(p_j, v_j)`` of the master's trajectory at master tick ``j``. The shaper estimates
+   the link's lag ``D̂`` (ticks from sending to arrival of the newest command: an
+   exponential mean over ``lag_tau_s``, re-initialised when the lag jumps by more than
+   ``lag_reset_s``, e.g. a restarted peer) and reconstructs the master's pose at master
+   time ``τ = k − D̂`` by a first-order hold on the newest sample:
 
-Interface for a replacement shaper: :meth:`on_command` for every received command,
-:meth:`restart` when the master process is new (its ticks start again at 0), :attr:`cmd`
-the newest command (None before the first), :meth:`target` the position and velocity to
-track at tick ``k``.
+       p_tgt(k) = p_n + v_n · clip((k − D̂ − n) T, −h, h),        h = extrapolate_s
+
+   With a constant delay ``d`` this is the command as sent, ``d`` ticks late (``D̂ = d``);
+   a command that arrives late or early by jitter moves the target by ``a·Δt²/2`` only
+   (``a`` the master's acceleration), not by ``v·Δt``; a gap is bridged with the last
+   velocity for at most ``h`` (counted from when the sample was due, i.e. from arrival
+   at a constant delay). The velocity to track is the command's.
+
+2. **Limiter** (:meth:`CommandShaper.shape`, the reference's last stage, after the
+   first-contact guard and the re-engagement; :meth:`CommandShaper.hold` on link loss):
+   a discrete-time second-order filter that reproduces its input *exactly* whenever the
+   input's own velocity and acceleration are within ``|v| ≤ V`` and ``|a| ≤ A`` (per
+   world axis), and otherwise moves toward it
+   time-optimally under those bounds and rejoins it without overshoot of the braking
+   curve (after Zanasi, Guarino Lo Bianco & Tonielli, "Nonlinear filters for the
+   generation of smooth trajectories", Automatica 36, 2000). Per axis, with the state
+   ``(x, v)``, the input ``r`` (previous ``r₋``) and its speed ``w = (r − r₋)/T``:
+
+       ê = x − r₋                           error w.r.t. the input's line at tick start
+       if |ê| ≤ A T²:  ė = −ê/T              (lands on the input this tick)
+       else:           ė = −sign(ê) A T m,  m(m+1)/2 · A T² = |ê|   (discrete braking curve)
+       u = clip((w + ė − v)/T, ±A);   v ← clip(v + u T, ±V);   x ← x + v T
+
+   At distance ``|ê|`` the closing speed ``A T m`` is the largest from which whole ticks of
+   deceleration ``A`` stop exactly on the input, so a jump of the input is joined in
+   ``≈ 2 √(|ê|/A)`` without overshoot, a hold decelerates to rest, and the reference's
+   acceleration never exceeds ``A`` (its velocity never exceeds ``V``): no command steps,
+   whatever arrives.
+
+The limits (``ShaperConfig``, defaults ``V = 1.0 m/s``, ``A = 5 m/s²`` per axis) lie below
+the Panda's Cartesian limits (1.7 m/s, 13 m/s²); docs/DESIGN.md states them.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["EXTRAPOLATE_S", "CommandLike", "CommandShaper"]
+from mmt.core.configio import require_nonnegative, require_positive
+
+__all__ = ["EXTRAPOLATE_S", "CommandLike", "CommandShaper", "ShaperConfig"]
 
 F64 = npt.NDArray[np.float64]
 
+
+@dataclass(frozen=True)
+class ShaperConfig:
+    """Limits (per world axis) and target reconstruction settings."""
+
+    max_speed_m_per_s: float = 1.0
+    max_accel_m_per_s2: float = 5.0
+    extrapolate_s: float = 0.05
+    """Longest first-order hold of the newest command (either way in time)."""
+    lag_tau_s: float = 0.2
+    """Time constant of the mean link lag D̂ (per arriving newest command)."""
+    lag_reset_s: float = 0.1
+    """A lag this far from D̂ re-initialises it (a restarted peer, a clock jump)."""
+
+    def __post_init__(self) -> None:
+        require_positive("max_speed_m_per_s", self.max_speed_m_per_s)
+        require_positive("max_accel_m_per_s2", self.max_accel_m_per_s2)
+        require_nonnegative("extrapolate_s", self.extrapolate_s)
+        require_positive("lag_tau_s", self.lag_tau_s)
+        require_positive("lag_reset_s", self.lag_reset_s)
+
+
 #: longest time a pose command is extrapolated with its velocity (s)
-EXTRAPOLATE_S = 0.05
+EXTRAPOLATE_S = ShaperConfig().extrapolate_s
 
 
 class CommandLike(Protocol):
@@ -48,15 +107,41 @@ class CommandLike(Protocol):
 
 
 class CommandShaper:
-    """Newest command by tick, and its extrapolation from arrival (module doc)."""
+    """Intake, target reconstruction and velocity/acceleration limiter (module doc). Pure.
 
-    def __init__(self, dt_s: float, extrapolate_s: float = EXTRAPOLATE_S) -> None:
+    ``p_W_tip_m``: where the limiter's reference starts, at rest (None: at its first input).
+    """
+
+    def __init__(
+        self,
+        dt_s: float,
+        config: ShaperConfig | None = None,
+        p_W_tip_m: npt.ArrayLike | None = None,
+    ) -> None:
+        require_positive("dt_s", dt_s)
+        cfg = config if config is not None else ShaperConfig()
+        self.config = cfg
         self.dt_s = dt_s
-        self.extrapolate_s = extrapolate_s
+        self.extrapolate_s = cfg.extrapolate_s
+        self._A = cfg.max_accel_m_per_s2
+        self._V = cfg.max_speed_m_per_s
+        self._AT2 = self._A * dt_s * dt_s
+        self._h_ticks = cfg.extrapolate_s / dt_s
+        self._lag_w = min(1.0, dt_s / cfg.lag_tau_s)
+        self._lag_reset_ticks = cfg.lag_reset_s / dt_s
         self._cmd: CommandLike | None = None
         self._newest_tick = -1
         self._rx_k = 0  # tick at which the newest command arrived
+        self.lag_ticks: float | None = None
+        """The mean link lag D̂ in ticks (None before the first command)."""
+        self._x: list[float] | None = None
+        self._v = [0.0, 0.0, 0.0]
+        self._r_prev: list[float] = [0.0, 0.0, 0.0]
+        self._hold_at: list[float] | None = None
+        if p_W_tip_m is not None:
+            self.reset(p_W_tip_m)
 
+    # ------------------------------------------------------------------ stage 0, 1
     @property
     def cmd(self) -> CommandLike | None:
         """The newest command (None before the first)."""
@@ -68,8 +153,10 @@ class CommandShaper:
         return self._rx_k
 
     def restart(self) -> None:
-        """A new master process: its ticks start again at 0 (the last command is kept)."""
+        """A new master process: its ticks start again at 0 (the last command is kept
+        until the new one arrives; the lag estimate is forgotten)."""
         self._newest_tick = -1
+        self.lag_ticks = None
 
     def on_command(self, cmd: CommandLike, k: int) -> bool:
         """A command received at slave tick ``k``; returns whether it is the newest."""
@@ -77,13 +164,98 @@ class CommandShaper:
             return False  # reordered: an older one
         if cmd.tick > self._newest_tick:
             self._rx_k = k
+            self._arrived(k, cmd.tick)
         self._cmd, self._newest_tick = cmd, cmd.tick
         return True
 
+    def _arrived(self, k: int, sent_tick: int) -> None:
+        """A command sent at master tick ``sent_tick`` became the newest at slave tick ``k``:
+        update D̂ (module doc, stage 1)."""
+        lag = float(k - sent_tick)
+        d = self.lag_ticks
+        if d is None or abs(lag - d) > self._lag_reset_ticks:
+            self.lag_ticks = lag
+        else:
+            self.lag_ticks = d + self._lag_w * (lag - d)
+
     def target(self, k: int) -> tuple[F64, F64]:
-        """``(p_des, v_des)`` at tick ``k`` (module doc); needs a command."""
+        """``(p_tgt, v_cmd)`` at tick ``k``: the master's pose at master time ``k − D̂`` from
+        the newest command (module doc, stage 1), and its velocity; needs a command."""
         c = self._cmd
         assert c is not None, "CommandShaper.target before the first command"
-        age_s = min((k - self._rx_k) * self.dt_s, self.extrapolate_s)
-        p_des = c.p_W_tip_m + c.v_W_tip_m_per_s * age_s if age_s > 0 else c.p_W_tip_m
-        return p_des, c.v_W_tip_m_per_s
+        d = self.lag_ticks if self.lag_ticks is not None else 0.0
+        h = self._h_ticks
+        age = k - d - c.tick
+        age = h if age > h else (-h if age < -h else age)
+        if age == 0.0:
+            return c.p_W_tip_m, c.v_W_tip_m_per_s
+        return c.p_W_tip_m + c.v_W_tip_m_per_s * (age * self.dt_s), c.v_W_tip_m_per_s
+
+    # ------------------------------------------------------------------ stage 2
+    def reset(self, p_W_tip_m: npt.ArrayLike, v_m_per_s: npt.ArrayLike | None = None) -> None:
+        """Put the reference at ``p`` (velocity ``v``, default 0) and take ``p`` as the
+        previous input (the next input is joined from there)."""
+        x = [float(c) for c in np.asarray(p_W_tip_m, dtype=float).reshape(3)]
+        v = [0.0] * 3 if v_m_per_s is None else [float(c) for c in np.asarray(v_m_per_s)]
+        self._x, self._v, self._r_prev = x, v, list(x)
+        self._hold_at = None
+
+    @property
+    def position_m(self) -> F64:
+        """The limiter's reference position (the initial input's before the first tick)."""
+        return np.array(self._x if self._x is not None else [np.nan] * 3)
+
+    @property
+    def velocity_m_per_s(self) -> F64:
+        return np.array(self._v)
+
+    def shape(self, r_m: npt.ArrayLike) -> tuple[F64, F64]:
+        """One tick of the limiter toward the input ``r`` → (position, velocity)."""
+        self._hold_at = None
+        if self._x is None:
+            self.reset(r_m)
+        r = np.asarray(r_m, dtype=float).reshape(3).tolist()
+        return self._step(r)
+
+    def hold(self) -> tuple[F64, F64]:
+        """One tick of coming to rest (link lost): toward the point where deceleration
+        ``A`` stops the current motion, latched at the first hold tick."""
+        assert self._x is not None, "CommandShaper.hold before the first reference"
+        if self._hold_at is None:
+            a2 = 2.0 * self._A
+            self._hold_at = [x + v * abs(v) / a2 for x, v in zip(self._x, self._v, strict=True)]
+            self._r_prev = list(self._hold_at)  # a still target: w = 0
+        return self._step(list(self._hold_at))
+
+    def _step(self, r: list[float]) -> tuple[F64, F64]:
+        assert self._x is not None
+        T, A, V, AT2 = self.dt_s, self._A, self._V, self._AT2
+        x_out = [0.0, 0.0, 0.0]
+        v_out = [0.0, 0.0, 0.0]
+        for i in range(3):
+            x, v, ri, r0 = self._x[i], self._v[i], r[i], self._r_prev[i]
+            w = (ri - r0) / T
+            e = x - r0
+            de = abs(e)
+            if de <= AT2:
+                v1 = w - e / T
+                if abs(v1 - v) <= A * T and abs(v1) <= V:  # exactly on the input
+                    x_out[i], v_out[i] = ri, v1
+                    continue
+            else:
+                m = 0.5 * (math.sqrt(1.0 + 8.0 * de / AT2) - 1.0)
+                v1 = w - math.copysign(A * T * m, e)
+            dv = v1 - v
+            lim = A * T
+            if dv > lim:
+                dv = lim
+            elif dv < -lim:
+                dv = -lim
+            v1 = v + dv
+            if v1 > V:
+                v1 = V
+            elif v1 < -V:
+                v1 = -V
+            x_out[i], v_out[i] = x + v1 * T, v1
+        self._x, self._v, self._r_prev = x_out, v_out, r
+        return np.array(x_out), np.array(v_out)

@@ -18,10 +18,11 @@ import numpy as np
 
 from mmt import schemes
 from mmt.core.admittance import AdmittanceConfig
+from mmt.core.deadband import DeadbandConfig
 from mmt.runtime.loop import LoopResult, NodeRun, run_node_loop
 from mmt.runtime.viz import Box, VizLogger
-from mmt.schemes.base import SlaveSetup
-from mmt.slave.command_shaper import CommandShaper
+from mmt.schemes.base import NO_ACTIVITY, Desired, SlaveSetup
+from mmt.slave.command_shaper import CommandShaper, ShaperConfig
 from mmt.slave.contact_guard import ContactGuard, ContactGuardConfig
 from mmt.slave.environment import SceneConfig
 from mmt.slave.reengage import Reengage
@@ -46,6 +47,8 @@ class SlaveNodeConfig:
     slave: SlaveConfig
     guard: ContactGuardConfig
     admittance: AdmittanceConfig | None = None
+    deadband: DeadbandConfig = dataclasses.field(default_factory=DeadbandConfig)
+    params: Any = None  # the scheme's parameters (``[schemes.<controller>]``), None: defaults
 
 
 def scene_boxes(scene: SceneConfig) -> list[Box]:
@@ -62,10 +65,12 @@ def scene_boxes(scene: SceneConfig) -> list[Box]:
 class SlaveNode:
     """One slave tick (see :class:`mmt.runtime.loop.NodeAlgorithm`), a composition of:
 
-    the command shaper (newest command, extrapolated: :mod:`mmt.slave.command_shaper`),
-    the scheme's slave half (:mod:`mmt.schemes`: the pose to track, the reply; MMT's uses
-    the first-contact guard, :mod:`mmt.slave.contact_guard`), re-engage after a hold
-    (:mod:`mmt.slave.reengage`) and the teleoperator tick (robot, sensor, estimator).
+    the command shaper (newest command, the master's pose one link lag ago, and the
+    velocity/acceleration limiter: :mod:`mmt.slave.command_shaper`), the scheme's slave
+    half (:mod:`mmt.schemes`: the pose to track, the reference's last stage, the reply;
+    MMT's uses the first-contact guard, :mod:`mmt.slave.contact_guard`, and the shaper's
+    limiter), re-engage after a hold (:mod:`mmt.slave.reengage`) and the teleoperator
+    tick (robot, sensor, estimator).
     """
 
     def __init__(
@@ -81,7 +86,7 @@ class SlaveNode:
         self.rejected = 0
         self.hold_ticks = 0
         self.guard = ContactGuard(cfg.guard, self.dt_s)
-        self.shaper = CommandShaper(self.dt_s)
+        self.shaper = CommandShaper(self.dt_s, ShaperConfig(), self.tele.tip_pose()[0])
         self.reengage = Reengage(self.dt_s)
         self.scheme = schemes.get(cfg.controller)
         self.half = self.scheme.slave(
@@ -92,8 +97,13 @@ class SlaveNode:
                 cfg.slave.initial_quat_wxyz,
                 self.guard,
                 self.shaper,
+                cfg.deadband,
+                cfg.params,
             )
         )
+        self.replies_sent = 0  # of the scheme's reply type (the deadband lets through)
+        self._activity = getattr(self.half, "activity", None)  # passivity schemes only
+        self._viz_scalars = getattr(self.half, "viz_scalars", None)
         self._step: SlaveStep | None = None
         self._row: dict[str, Any] = {}
         self._link_up = False
@@ -137,19 +147,30 @@ class SlaveNode:
             if self.holding:
                 self.hold_ticks += 1
                 self.reengage.arm()
-            st = self.tele.hold() if prev is not None else self._hold_initial()
-            if prev is not None:
-                self.half.hold()
+            if prev is None:
+                st = self._hold_initial()
+            else:
+                h = self.half.hold()  # MMT: come to rest within the shaper's limits
+                st = self.tele.hold() if h is None else self.tele.step(*h)
         else:
             self.holding = False
             d = self.half.desired(k, cmd, prev)
             p_held = np.asarray(prev.p_W_tip_cmd_m) if prev is not None else None
-            st = self.tele.step(*self.reengage.shape(*d, p_held, self.tele.tip_pose))
+            d = Desired(*self.reengage.shape(*d, p_held, self.tele.tip_pose))
+            st = self.tele.step(*self.half.servo(d))  # MMT: the shaper's limiter, last
         self._step = st
+        if prev is not None:  # power the channel delivers to the slave: −f(k−1)·Δp_cmd/dt
+            dp = st.p_W_tip_cmd_m - prev.p_W_tip_cmd_m
+            p_port = -prev.f_measured_N * dp / self.dt_s
+        else:
+            p_port = np.zeros(3)
+        act = self._activity() if self._activity is not None else NO_ACTIVITY
         e = st.estimate
         t_s = k * self.dt_s
         msg = self.half.reply(self.seq, k, t_s, st)
         self.seq += 1
+        if isinstance(msg, self.scheme.reply_type):
+            self.replies_sent += 1
         cmd_age = (k - cmd.tick) * self.dt_s if cmd is not None else float("nan")
         self._row = {
             "t_s": t_s,
@@ -166,6 +187,7 @@ class SlaveNode:
             "contact_object": st.contact_object,
             "pen_true_m": st.penetration_true_m,
             "est_contact": e.contact,
+            "est_confirmed": e.confirmed,
             "est_model": e.model,
             "est_direction": e.direction,
             "est_theta_kv": e.theta_kv,
@@ -184,10 +206,13 @@ class SlaveNode:
             "tau_saturated": st.torque_saturated,
             "guard_active": np.array(self.guard.active),
             "guard_handed_over": np.array(self.guard.handed_over),
+            "p_port_W": p_port,
+            "scheme_observer_J": act.observer_J,
+            "scheme_pc": act.pc,
         }
         if self.viz is not None:
             self._log(t_s, st)
-        return [msg]
+        return [msg] if msg is not None else []
 
     def _hold_initial(self) -> SlaveStep:
         p0 = np.asarray(self.cfg.slave.initial_tip_m, dtype=float)
@@ -223,6 +248,8 @@ class SlaveNode:
                 "link/up": 1.0 if self._link_up else 0.0,
             },
         )
+        if self._viz_scalars is not None:  # the scheme's observers and controller activity
+            viz.scalars(t_s, {f"scheme/{k}": v for k, v in self._viz_scalars().items()})
 
     def row(self) -> Mapping[str, Any]:
         return self._row
@@ -242,7 +269,8 @@ def run_slave(run: NodeRun, cfg: SlaveNodeConfig, seed: int) -> int:
     """The ``mmt slave`` process."""
     seeds = np.random.SeedSequence([seed, 2]).spawn(2)
     rng_link, rng_sensor = (np.random.default_rng(s) for s in seeds)
-    viz = VizLogger("slave", "mmt", run.recording_id, run.run_dir, run.rerun)
+    views = hasattr(schemes.get(cfg.controller).slave, "viz_scalars")
+    viz = VizLogger("slave", "mmt", run.recording_id, run.run_dir, run.rerun, scheme_views=views)
     try:  # the recording is closed whatever fails from here on (model build included)
         node = SlaveNode(cfg, rng_sensor, viz if viz.enabled else None)
         if viz.enabled:
@@ -251,6 +279,8 @@ def run_slave(run: NodeRun, cfg: SlaveNodeConfig, seed: int) -> int:
 
         def finish(res: LoopResult) -> None:
             res.extra["rejected_messages"] = node.rejected
+            res.extra["estimates_sent"] = node.replies_sent
+            res.extra["deadband_jnd"] = node.cfg.deadband.jnd_fraction
             res.extra["hold_ticks"] = node.hold_ticks
             res.extra["guard_clamped_ticks"] = node.guard.clamped_ticks
             res.extra["reengage_ticks"] = node.reengage_ticks
