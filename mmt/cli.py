@@ -11,6 +11,7 @@ Subcommands::
     mmt certs DIR [--host H] [--add NAME]           CA + certificates for --tls DIR
     mmt demo                                         paper_session, live viewer, report
     mmt scenarios                                    list registered scenarios
+    mmt doctor [--seconds S] [--scenario S]          can this machine hold 1 kHz? (self-check)
 
 A user mistake (bad file, bad value) prints one line on stderr and exits with 2;
 Ctrl-C exits with 130.
@@ -159,6 +160,20 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common_run_options(demo, default_clock="realtime")
 
     sub.add_parser("scenarios", help="list registered scenarios")
+
+    doctor = sub.add_parser(
+        "doctor",
+        help="realtime self-check: a bare 1 kHz loop and the nodes' ticks on this machine",
+    )
+    doctor.add_argument(
+        "--seconds", type=float, default=3.0, metavar="S", help="length of each paced loop"
+    )
+    doctor.add_argument(
+        "--scenario", default="steel_plate", help="whose node ticks to time (default steel_plate)"
+    )
+    doctor.add_argument(
+        "--no-tune", action="store_true", help="leave priority, timer slack etc. as they are"
+    )
     return parser
 
 
@@ -185,6 +200,10 @@ def _dispatch(argv: Sequence[str]) -> int:
         from mmt.certs import run_certs
 
         return run_certs(args)
+    if args.command == "doctor":
+        from mmt.scenarios.doctor import doctor_from_args
+
+        return doctor_from_args(args)
     if args.command == "scenarios":
         from mmt.scenarios.registry import describe_all
 

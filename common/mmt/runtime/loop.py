@@ -170,6 +170,7 @@ def run_loop(
     peer_role = "slave" if role == "master" else "master"
     wall0 = time.monotonic()
     loop0: float | None = None
+    cpu0 = 0.0
     rt: RealtimeClock | None = None
     was_up = False
     rejoins = 0
@@ -194,6 +195,7 @@ def run_loop(
             idle_gc.start()  # start-up objects frozen; young generation collected in slack
             rt.start()
         loop0 = time.monotonic()
+        cpu0 = time.process_time()  # the whole process (all threads) from the first tick
         tick_wall_s = 0.0
         next_status = time.monotonic() + status_every_s
         for k in range(n_ticks):
@@ -280,6 +282,7 @@ def run_loop(
         result.wall_s = time.monotonic() - wall0
         if loop0 is not None:
             result.loop_s = time.monotonic() - loop0
+            result.extra["loop_cpu_s"] = time.process_time() - cpu0
         result.sim_s = result.ticks * dt_s
         if rt is not None:
             st = rt.stats()
@@ -287,6 +290,12 @@ def run_loop(
             result.mean_rate_hz = st.mean_rate_hz
             result.extra["spin_fraction"] = st.spun_s / max(st.duration_s, 1e-9)
             result.extra["idle_gc_collections"] = idle_gc.collections
+            if len(telemetry):
+                c_s = telemetry.columns().get("compute_s")
+                if c_s is not None and c_s.size:
+                    p50, p99 = np.percentile(c_s, [50, 99]) * 1e6
+                    result.extra["compute_p50_us"] = float(p50)
+                    result.extra["compute_p99_us"] = float(p99)
         result.link_down_s = down_ticks * dt_s
         if peer is not None:
             result.link_stats = _as_jsonable(peer.stats)

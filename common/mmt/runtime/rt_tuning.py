@@ -9,9 +9,16 @@ never a failure. Reasons:
 - **GIL switch interval** 0.5 ms (Python's default 5 ms): a thread waiting for the GIL (the
   telemetry writer, Zenoh's receive callback) is let in after at most this, and a waiting
   node thread gets it back as quickly, instead of losing up to five ticks.
-- **priority** (``setpriority``, nice −10): on a loaded machine the scheduler then prefers
-  the node's threads (set before Zenoh starts its threads, which inherit it). Needs
-  CAP_SYS_NICE (or an rlimit) to go below 0; refused otherwise.
+- **priority**: first the real-time policy ``SCHED_FIFO`` at a low real-time priority
+  (``RT_PRIORITY``, like ``cyclictest -p``): a node thread that wakes for its tick then
+  preempts every normal process at once, so other programs' load no longer decides when a
+  tick runs (under a niced, normal policy a waking node still queues behind ten runnable
+  processes for tens of ms). Safe because a node sleeps between ticks, and the kernel's
+  real-time throttling (``sched_rt_runtime_us``, 95 % by default) keeps a share of each core
+  for everything else; refused when that throttling is off (a runaway real-time loop could
+  then freeze the machine). Set before Zenoh starts its threads, which inherit it. Needs
+  CAP_SYS_NICE (or ``RLIMIT_RTPRIO``); refused otherwise, and then ``setpriority`` nice −10
+  is tried (the scheduler prefers the node's threads), also refused without the right.
 - **CPU affinity**: only with at least 4 CPUs, each role on its own core (slave the last,
   master the one before). With fewer, pinning would stop the scheduler moving a node off a
   core that another process occupies, so it is left alone (reported).
@@ -20,7 +27,8 @@ never a failure. Reasons:
   and the young generation is collected in a tick's slack (the clock's ``idle`` hook) once
   enough allocations piled up; a full collection runs only after the loop.
 
-``MMT_RT_TUNE=0`` in the environment turns priority and affinity off (timer slack and the
+``MMT_RT_TUNE=0`` in the environment turns priority and affinity off; ``MMT_RT_TUNE=nice``
+keeps the normal policy (nice only) (timer slack and the
 GC policy stay: they cost the machine nothing).
 """
 
@@ -32,9 +40,17 @@ import gc
 import os
 import sys
 
-__all__ = ["NICE_REALTIME", "SWITCH_INTERVAL_S", "TIMER_SLACK_NS", "IdleGC", "tune_process"]
+__all__ = [
+    "NICE_REALTIME",
+    "RT_PRIORITY",
+    "SWITCH_INTERVAL_S",
+    "TIMER_SLACK_NS",
+    "IdleGC",
+    "tune_process",
+]
 
 NICE_REALTIME = -10
+RT_PRIORITY = 10  # SCHED_FIFO priority (1..99): above every normal process, below the kernel's
 TIMER_SLACK_NS = 10_000
 SWITCH_INTERVAL_S = 0.0005
 _PR_SET_TIMERSLACK = 29
@@ -72,6 +88,28 @@ def _priority(nice: int) -> str:
     return f"priority nice {nice}"
 
 
+def _rt_throttled() -> bool:
+    """True when the kernel keeps a share of each core for normal processes."""
+    try:
+        with open("/proc/sys/kernel/sched_rt_runtime_us") as f:
+            return int(f.read().strip()) >= 0
+    except (OSError, ValueError):
+        return False
+
+
+def _realtime_policy(prio: int) -> str | None:
+    """SCHED_FIFO at ``prio``; None when not possible (then nice is tried), else the notice."""
+    if not hasattr(os, "sched_setscheduler") or not hasattr(os, "SCHED_FIFO"):
+        return None
+    if not _rt_throttled():
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except OSError:
+        return None
+    return f"priority: real-time SCHED_FIFO {prio} (kernel RT throttling keeps 5 % for others)"
+
+
 def _affinity(role: str) -> str:
     if not hasattr(os, "sched_setaffinity"):
         return "CPU affinity: not available on this OS"
@@ -92,15 +130,20 @@ def tune_process(
 ) -> list[str]:
     """Apply the settings of the module doc to this process (call before Zenoh opens, so
     its threads inherit them); return one line per setting, what was done or why not."""
-    allowed = os.environ.get("MMT_RT_TUNE", "1") != "0"
+    mode = os.environ.get("MMT_RT_TUNE", "1")
+    allowed = mode != "0"
     lines = [_timer_slack(TIMER_SLACK_NS)]
     if allowed:
         lines.append(_switch_interval(SWITCH_INTERVAL_S))
-    lines.append(
-        _priority(NICE_REALTIME)
-        if (allowed if priority is None else priority)
-        else "priority: left alone (MMT_RT_TUNE=0)"
-    )
+    if allowed if priority is None else priority:
+        fifo = None if mode == "nice" else _realtime_policy(RT_PRIORITY)
+        if fifo is not None:
+            lines.append(fifo)
+        else:
+            why = "MMT_RT_TUNE=nice" if mode == "nice" else "SCHED_FIFO refused"
+            lines.append(f"{_priority(NICE_REALTIME)} ({why})")
+    else:
+        lines.append("priority: left alone (MMT_RT_TUNE=0)")
     lines.append(
         _affinity(role)
         if (allowed if affinity is None else affinity)

@@ -153,7 +153,9 @@ def _markdown(rep: dict[str, Any]) -> str:
                 -1,
                 f"- realtime {role}: mean rate {_fmt(rt['mean_rate_hz'], 1)} Hz, late ticks "
                 f"{rt['late_ticks']} (a bare sleep loop here, same duration: "
-                f"{rt['bare_loop_late_ticks']})",
+                f"{rt['bare_loop_late_ticks']}); tick compute median "
+                f"{_fmt(rt.get('compute_p50_us'), 0)} µs, "
+                f"p99 {_fmt(rt.get('compute_p99_us'), 0)} µs",
             )
     if rep["contacts"]:
         lines += [
@@ -309,6 +311,10 @@ def write_report(
                 "mean_rate_hz": node.get("mean_rate_hz"),
                 "late_ticks": node.get("late_ticks"),
                 "bare_loop_late_ticks": node.get("bare_loop_late_ticks"),
+                "ticks": node.get("ticks"),
+                "compute_p50_us": (node.get("extra") or {}).get("compute_p50_us"),
+                "compute_p99_us": (node.get("extra") or {}).get("compute_p99_us"),
+                "tuning": (node.get("extra") or {}).get("tuning"),
             }
             for role, node in (("slave", node_s), ("master", node_m))
         }

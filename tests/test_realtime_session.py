@@ -1,0 +1,81 @@
+"""Issue 16 acceptance, realtime clock: the paper_session run on the wall clock holds its
+deadlines and gives the figures of the lockstep run of the same seed.
+
+One realtime and one lockstep run of ``paper_session`` (the scenario ``mmt demo`` runs),
+shared by the tests of this module. Every bound compares with something measured in the same
+run, never with a figure of another machine:
+
+- late ticks of each node ≤ 1 % of its ticks and ≤ 3× a bare sleep loop the node measured
+  right after its run (in the same process, same settings; a bare loop with 0 late ticks
+  counts as 1, a ratio of counts needs a base);
+- each node's tick compute p99 ≤ 2× the median of the same node tick run standalone in this
+  test process (``mmt.scenarios.doctor.node_work``, the ticks of ``bench_viz_nodes.py``);
+- the contact verdict ``stable`` is True in both runs, and per contact NRMSE, convergence time
+  and steady-state force error of the realtime run are within 20 % of the lockstep run's.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mmt.scenarios.doctor import node_work
+from mmt.scenarios.registry import resolve_scenario
+from mmt.scenarios.runner import run_scenario
+
+pytestmark = pytest.mark.slow
+
+SCENARIO = "paper_session"
+FIGURES = ("nrmse_pct", "convergence_s", "force_error_ss_pct")
+REL_TOL = 0.20
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    work, names, _ = node_work(SCENARIO)
+    per_tick = np.array([work(k) for k in range(1500)])[300:]  # the approach, warmed up
+    standalone_us = {n: float(np.median(per_tick[:, j]) * 1e6) for j, n in enumerate(names)}
+    scn = resolve_scenario(SCENARIO)
+    d = tmp_path_factory.mktemp("rt_session")
+    out: dict[str, Any] = {"standalone_us": standalone_us}
+    for clock in ("realtime", "lockstep"):
+        r = run_scenario(scn, run_dir=d / clock, clock=clock, rerun=["off"], quiet=True)
+        assert r.ok, (clock, r.failure)
+        out[clock] = r.report
+    return out
+
+
+@pytest.mark.parametrize("role", ["slave", "master"])
+def test_late_ticks_at_most_1pct_and_3x_a_bare_loop(runs: dict[str, Any], role: str) -> None:
+    rt = runs["realtime"]["realtime"][role]
+    late, bare, ticks = rt["late_ticks"], rt["bare_loop_late_ticks"], rt["ticks"]
+    assert ticks == round(runs["realtime"]["timing"]["sim_s"] / 1e-3), rt
+    assert late <= 0.01 * ticks, (role, rt)
+    assert late <= 3 * max(bare, 1), (role, rt)
+
+
+@pytest.mark.parametrize("role", ["slave", "master"])
+def test_tick_p99_at_most_2x_the_standalone_median(runs: dict[str, Any], role: str) -> None:
+    rt = runs["realtime"]["realtime"][role]
+    alone = runs["standalone_us"][role]
+    assert rt["compute_p99_us"] <= 2.0 * alone, (role, rt["compute_p99_us"], alone)
+
+
+def test_stable_in_realtime_and_lockstep(runs: dict[str, Any]) -> None:
+    for clock in ("realtime", "lockstep"):
+        rep = runs[clock]
+        assert rep["stable"] is True, (clock, [c["stable"] for c in rep["contacts"]])
+        assert len(rep["contacts"]) >= 2, clock  # both objects pressed
+
+
+@pytest.mark.parametrize("figure", FIGURES)
+def test_realtime_figures_within_20pct_of_lockstep(runs: dict[str, Any], figure: str) -> None:
+    lock = {c["object"]: c for c in runs["lockstep"]["contacts"]}
+    real = {c["object"]: c for c in runs["realtime"]["contacts"]}
+    assert set(lock) == set(real) and lock, (set(lock), set(real))
+    for obj, c in lock.items():
+        ref, got = c[figure], real[obj][figure]
+        assert ref is not None and got is not None, (obj, figure, ref, got)
+        assert abs(got - ref) <= REL_TOL * abs(ref), (obj, figure, got, ref)
