@@ -202,6 +202,15 @@ MATRIX: list[tuple[str, list[str], list[str]]] = [
     ("slave_listen_bad_port", ["slave", "--listen", "tcp/127.0.0.1:99999"], ["cannot"]),
     ("master_connect_syntax", ["master", "--connect", "nowhere"], ["connect"]),
     ("master_operator", ["master", "--operator", "robot"], ["--operator"]),
+    ("doctor_seconds_zero", ["doctor", "--seconds", "0"], ["--seconds", "> 0"]),
+    ("doctor_seconds_negative", ["doctor", "--seconds", "-1"], ["--seconds", "> 0"]),
+    ("doctor_seconds_text", ["doctor", "--seconds", "x"], ["--seconds", "invalid float"]),
+    ("doctor_seconds_nan", ["doctor", "--seconds", "nan"], ["--seconds"]),
+    ("doctor_seconds_huge", ["doctor", "--seconds", "1e9"], ["--seconds", "<= 600"]),
+    ("doctor_scenario_missing", ["doctor", "--scenario", "{missing}.toml"], ["missing"]),
+    ("doctor_scenario_garbage", ["doctor", "--scenario", "{garbage}.toml"], ["toml"]),
+    ("doctor_scenario_unknown", ["doctor", "--scenario", "no_such"], ["no_such", "registered"]),
+    ("doctor_bogus", ["doctor", "--bogus-option"], ["unrecognized arguments"]),
 ]
 for _role in ("slave", "master"):
     for _i, (_args, _words) in enumerate(_NODE_COMMON):

@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import queue
 import signal
 import sys
 import threading
 import time
 import types
+import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -164,8 +166,20 @@ def run_loop(
         result.extra["tuning"] = tuning
     telemetry = TelemetryStore()
     tele_path = run_dir / f"telemetry_{role}.npz"
-    writer = _CheckpointWriter(telemetry, tele_path)
+    writer: _IdleCheckpoint | _CheckpointWriter
     idle_gc = IdleGC()
+    if clock == "realtime":
+        writer = _IdleCheckpoint(telemetry, tele_path)
+        idle_ckpt = writer
+
+        def idle() -> None:  # one piece of idle work per slack: the GC first, else the file
+            n = idle_gc.collections
+            idle_gc()
+            if idle_gc.collections == n:
+                idle_ckpt.step()
+
+    else:
+        writer = _CheckpointWriter(telemetry, tele_path)
     checkpoint_ticks = max(1, round(checkpoint_every_s / dt_s))
     peer_role = "slave" if role == "master" else "master"
     wall0 = time.monotonic()
@@ -191,7 +205,7 @@ def run_loop(
         _say(role, f"connected to the {peer_role}: scenario {hello.scenario!r}, {clock} clock")
         result.outcome = "running"
         if clock == "realtime":
-            rt = RealtimeClock(dt_s, idle=idle_gc)
+            rt = RealtimeClock(dt_s, idle=idle)
             idle_gc.start()  # start-up objects frozen; young generation collected in slack
             rt.start()
         loop0 = time.monotonic()
@@ -243,7 +257,7 @@ def run_loop(
             telemetry.append_row(row)
             result.ticks = k + 1
             if (k + 1) % checkpoint_ticks == 0:  # survives even a SIGKILL
-                writer.request()  # written by its own thread, off the tick path
+                writer.request()  # realtime: in the ticks' slack; lockstep: its own thread
             if viz is not None and k % 4 == 0:
                 viz.scalars(
                     k * dt_s,
@@ -325,6 +339,60 @@ def run_loop(
             json.dumps(_as_jsonable(result), indent=2, sort_keys=True)
         )
     return result
+
+
+class _IdleCheckpoint:
+    """Realtime: telemetry checkpoints written by the node thread itself in its ticks' slack
+    (the clock's ``idle`` hook), one step per call: take the rows, then one column per call
+    into the part's zip (``np.savez``'s format), then rename. A part of 2000 rows is a few
+    dozen columns of tens of kB, tens of µs each. A writer thread instead holds the GIL
+    through ``np.savez`` while the tick waits for it (measured before: 20–50 % of the slave's
+    late ticks fell in the 60 ticks after a checkpoint)."""
+
+    def __init__(self, telemetry: TelemetryStore, path: Path) -> None:
+        self._telemetry = telemetry
+        self._path = path
+        self._pending = False
+        self._zip: zipfile.ZipFile | None = None
+        self._items: list[tuple[str, np.ndarray]] = []
+        self._part = self._tmp = path
+
+    def request(self) -> None:
+        self._pending = True  # begun in the next slack (rows up to then)
+
+    def step(self) -> None:
+        """One bounded piece of work (see the class doc)."""
+        try:
+            if self._zip is None:
+                if self._pending:
+                    self._pending = False
+                    self._begin()
+            elif self._items:
+                name, arr = self._items.pop()
+                with self._zip.open(name + ".npy", "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
+            else:
+                self._zip.close()
+                self._zip = None
+                os.replace(self._tmp, self._part)
+        except OSError as err:  # a full disk must not stop the loop
+            self._zip = None
+            self._items = []
+            print(f"could not write a telemetry checkpoint: {err}", file=sys.stderr)
+
+    def _begin(self) -> None:
+        taken = self._telemetry.take_checkpoint(self._path)
+        if taken is None:
+            return
+        self._part, data = taken
+        self._tmp = self._part.with_name(self._part.name + ".tmp")
+        self._items = list(data.items())
+        self._zip = zipfile.ZipFile(self._tmp, "w", zipfile.ZIP_STORED, allowZip64=True)
+
+    def close(self) -> None:
+        """Finish the part in progress (the final save follows)."""
+        while self._zip is not None:
+            self.step()
 
 
 class _CheckpointWriter:

@@ -184,8 +184,12 @@ class TelemetryStore:
         os.replace(tmp, out)
         return out
 
-    def checkpoint(self, path: str | os.PathLike[str]) -> Path | None:
-        """Write the rows since the last checkpoint as the next ``<stem>.partNNNNN.npz``."""
+    def take_checkpoint(
+        self, path: str | os.PathLike[str]
+    ) -> tuple[Path, dict[str, np.ndarray]] | None:
+        """The next part's file name and the rows since the last checkpoint (copies), marked
+        as checkpointed; None when there are none. The caller writes them (``np.savez``), e.g.
+        piece by piece in a realtime loop's idle time; :meth:`checkpoint` does it at once."""
         out = Path(path)
         with self._lock:
             start, stop = self._checkpointed, self._rows
@@ -195,7 +199,14 @@ class TelemetryStore:
             self._checkpointed = stop
             n = self._n_parts
             self._n_parts += 1
-        part = out.with_name(f"{out.stem}.part{n:05d}.npz")
+        return out.with_name(f"{out.stem}.part{n:05d}.npz"), data
+
+    def checkpoint(self, path: str | os.PathLike[str]) -> Path | None:
+        """Write the rows since the last checkpoint as the next ``<stem>.partNNNNN.npz``."""
+        taken = self.take_checkpoint(path)
+        if taken is None:
+            return None
+        part, data = taken
         tmp = part.with_name(part.name + ".tmp")
         with open(tmp, "wb") as fh:
             np.savez(fh, **data)  # type: ignore[arg-type]
