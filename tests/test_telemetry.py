@@ -123,3 +123,33 @@ def test_blocks_widening_and_checkpoints_across_block_edges(tmp_path: Path) -> N
     parts = load_telemetry(final)  # the two parts: rows 0 .. n-6
     assert parts is not None and np.array_equal(parts["tick"], np.arange(n - 5))
     assert np.array_equal(parts["p"], cols["p"][: n - 5])
+
+
+def test_idle_time_checkpoints_match_the_rows(tmp_path: Path) -> None:
+    """The realtime loop's checkpoint writer (one piece per tick's slack): a part appears only
+    once complete, holds exactly the rows up to its request, and a half-written part is
+    finished by ``close``."""
+    from mmt.runtime.loop import _IdleCheckpoint
+    from mmt.runtime.telemetry import load_telemetry
+
+    t = TelemetryStore()
+    final = tmp_path / "telemetry_master.npz"
+    w = _IdleCheckpoint(t, final)
+    for k in range(2500):
+        t.append(tick=k, f=np.array([k, 0.0, 1.0]), ok=bool(k % 2))
+        if (k + 1) % 1000 == 0:
+            w.request()
+        if k in (1001, 2001):  # mid-part (3 columns: 5 steps a part): only the .tmp exists
+            assert len(list(tmp_path.glob("*.part*.npz"))) == (k > 2000)
+        w.step()  # the slack after tick k
+    cols = load_telemetry(final)
+    assert cols is not None
+    np.testing.assert_array_equal(cols["tick"], np.arange(2000))
+    np.testing.assert_array_equal(cols["f"][:, 0], np.arange(2000.0))
+    np.testing.assert_array_equal(cols["ok"], np.arange(2000) % 2 == 1)
+    w.request()
+    w.step()  # begun: the rows up to 2500 taken
+    w.close()
+    cols = load_telemetry(final)
+    assert cols is not None and len(cols["tick"]) == 2500
+    assert not list(tmp_path.glob("*.tmp"))
