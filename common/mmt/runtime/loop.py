@@ -172,10 +172,15 @@ def run_loop(
         writer = _IdleCheckpoint(telemetry, tele_path)
         idle_ckpt = writer
 
-        def idle() -> None:  # one piece of idle work per slack: the GC first, else the file
+        if viz is not None:
+            viz.defer_flush = True  # Rerun's periodic flush: one entity per slack, below
+        idle_viz = viz
+
+        def idle() -> None:
+            """One piece of idle work per slack: the GC, else Rerun, else the checkpoint."""
             n = idle_gc.collections
             idle_gc()
-            if idle_gc.collections == n:
+            if idle_gc.collections == n and not (idle_viz is not None and idle_viz.flush_step()):
                 idle_ckpt.step()
 
     else:

@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal
 
@@ -131,6 +132,9 @@ class VizLogger:
         self._tracks: dict[str, tuple[str, list[float], list[Any], list[Any]]] = {}
         self._ve_logged: dict[str, tuple[tuple[int, ...], list[float]]] = {}  # axes, centres
         self._closed = False
+        # realtime: the periodic flush is cut into jobs run one per tick's slack (flush_step)
+        self.defer_flush = False
+        self._jobs: list[Callable[[], None]] = []
         self.rec: Any = None
         if not self.enabled:
             return
@@ -382,7 +386,10 @@ class VizLogger:
             return False
         self._sc_last = t_s
         if not (0.0 <= t_s - self._last_flush_t < self._flush_dt):
-            self.flush()
+            if self.defer_flush and not self._jobs:
+                self._queue_flush()
+            else:  # not deferred, or the last flush's jobs never found slack: all now
+                self.flush()
             self._last_flush_t = t_s
         return True
 
@@ -463,10 +470,74 @@ class VizLogger:
         self.rec.log(full, style, static=True)
         return s
 
+    def _queue_flush(self) -> None:
+        """Take the buffered data now (copies) and queue one send job per entity."""
+        for full, s in self._series.items():
+            if s.n == 0:
+                continue
+            t, vals, width = s.t[: s.n].copy(), s.v[: s.n].copy(), s.width
+            s.n = 0
+            self._jobs.append(partial(self._send_series, full, t, vals, width))
+        if self._joint_t:
+            times, q = np.asarray(self._joint_t), np.stack(self._joint_q)
+            self._joint_t.clear()
+            self._joint_q.clear()
+            for i, name in enumerate(PANDA_ARM_JOINTS):
+                self._jobs.append(partial(self._send_joint, name, times, q[:, i]))
+        for full, (kind, ts, a, b) in self._tracks.items():
+            if ts:
+                job = (kind, np.asarray(ts), np.stack(a), np.stack(b))
+                ts.clear()
+                a.clear()
+                b.clear()
+                self._jobs.append(partial(self._send_track, full, *job))
+        self._jobs.reverse()  # popped from the end: in order
+
+    def flush_step(self) -> bool:
+        """Run one queued send job (a tick's slack); False when none is pending."""
+        if not self._jobs:
+            return False
+        self._jobs.pop()()
+        return True
+
+    def _send_series(
+        self, full: str, t: npt.NDArray[np.float64], vals: npt.NDArray[np.float64], width: int
+    ) -> None:
+        finite = np.isfinite(vals).all(axis=1)
+        if not finite.all():  # e.g. no delay sample yet: leave a gap, never a NaN
+            t, vals = t[finite], vals[finite]
+            if t.size == 0:
+                return
+        rr = self._rr
+        times = rr.TimeColumn(TIMELINE, duration=t)
+        if width == 1:
+            cols = rr.Scalars.columns(scalars=vals[:, 0].copy())
+        else:
+            cols = rr.Scalars.columns(scalars=vals.ravel().copy()).partition(np.full(len(t), width))
+        self.rec.send_columns(full, indexes=[times], columns=cols)
+
+    def _send_joint(
+        self, name: str, t: npt.NDArray[np.float64], q: npt.NDArray[np.float64]
+    ) -> None:
+        times = self._rr.TimeColumn(TIMELINE, duration=t)
+        cols = self._urdf.get_joint_by_name(name).compute_transform_columns(q.tolist(), clamp=False)
+        self.rec.send_columns(f"{ROBOT_TF}/{name}", indexes=[times], columns=cols)
+
+    def _send_track(self, full: str, kind: str, ts: Any, a: Any, b: Any) -> None:
+        rr = self._rr
+        times = rr.TimeColumn(TIMELINE, duration=ts)
+        if kind == "pose":
+            cols = rr.Transform3D.columns(translation=a, quaternion=b)
+        else:
+            cols = rr.Arrows3D.columns(origins=a, vectors=b)
+        self.rec.send_columns(full, indexes=[times], columns=cols)
+
     def flush(self) -> None:
-        """Send all buffered scalars and joint states (``send_columns``)."""
+        """Send all buffered scalars and joint states (``send_columns``), queued jobs first."""
         if not self.enabled:
             return
+        while self.flush_step():
+            pass
         rr = self._rr
         last_t: npt.NDArray[np.float64] | None = None
         times: Any = None
