@@ -34,6 +34,7 @@ import numpy as np
 
 from mmt.core.admittance import Admittance, AdmittanceConfig, AdmittanceState, VecLike
 from mmt.schemes.base import (
+    AdmittanceHandle,
     Desired,
     MasterOutput,
     MasterSetup,
@@ -42,7 +43,7 @@ from mmt.schemes.base import (
     Vec3,
     estimate_message,
 )
-from mmt.schemes.mmt import at_rest, pose_command
+from mmt.schemes.mmt import pose_command
 from mmt.schemes.registry import register
 from mmt.transport.messages import EnvironmentEstimate, PoseCommand
 
@@ -182,7 +183,7 @@ class BaselineSlave(ForceExchangeSide):
         return self._step(f_lp, tau_lp, dt_s)
 
 
-class ForceExchangeMaster:
+class ForceExchangeMaster(AdmittanceHandle):
     """The master half (a :class:`~mmt.schemes.base.MasterHalf`): renders the slave's
     measured wrench, taken from each *new* estimate (held in between, faded on loss)."""
 
@@ -190,29 +191,12 @@ class ForceExchangeMaster:
         self.dt_s = setup.dt_s
         adm_cfg = setup.admittance if setup.admittance is not None else PRESET
         self._ff = BaselineMaster(adm_cfg, setup.p_W_tip_m, setup.quat_W_tool_wxyz)
-        self.admittance = self._ff.admittance
-        self._last = at_rest(self.admittance.state)
+        super().__init__(self._ff.admittance)
         self._last_est: object | None = None
-
-    @property
-    def last(self) -> MasterOutput:
-        return self._last
-
-    @property
-    def handle(self) -> AdmittanceState:
-        return self.admittance.state
 
     @property
     def settled(self) -> bool:
         return True  # nothing blends in: the brake lets go when the link is back
-
-    def reset_pose(self, p_W_tip_m: Sequence[float], quat_W_tool_wxyz: Sequence[float]) -> None:
-        self.admittance.reset(p_W_tip_m, quat_W_tool_wxyz)
-        self._last = at_rest(self.admittance.state)
-
-    def constrain(self, out: MasterOutput, v_W_m_per_s: Vec3, omega_W_rad_per_s: Vec3) -> None:
-        self.admittance.reset(out.p_W_tip_m, out.quat_W_tool_wxyz, v_W_m_per_s, omega_W_rad_per_s)
-        self._last = out
 
     def link_lost(self) -> None:
         self._ff.fade_remote()

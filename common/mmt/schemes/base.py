@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from mmt.core.admittance import AdmittanceConfig, AdmittanceState, VecLike
+from mmt.core.admittance import Admittance, AdmittanceConfig, AdmittanceState, VecLike
 from mmt.core.deadband import DeadbandConfig
 from mmt.core.estimator import EstimatorOutput
 from mmt.master.virtual_env import VirtualEnvConfig
@@ -50,6 +50,7 @@ if TYPE_CHECKING:  # the slave's robot stack (MuJoCo) is not loaded for a type
 __all__ = [
     "NO_ACTIVITY",
     "Activity",
+    "AdmittanceHandle",
     "ControllerKind",
     "Desired",
     "MasterHalf",
@@ -59,6 +60,7 @@ __all__ = [
     "SlaveHalf",
     "SlaveReport",
     "SlaveSetup",
+    "at_rest",
     "estimate_message",
 ]
 
@@ -81,6 +83,40 @@ class MasterOutput(NamedTuple):
     tau_env_Nm: Vec3  # the torque rendered (mmt: τ̂ = r × f̂; ff: the slave's measured)
     penetration_m: Vec3  # VE penetration per axis (zeros for a scheme without a VE)
     model: tuple[int, int, int]  # VE model rendered per axis (zeros without a VE)
+
+
+def at_rest(state: AdmittanceState) -> MasterOutput:
+    """A handle at ``state``, nothing rendered."""
+    s = state
+    z = (0.0, 0.0, 0.0)
+    return MasterOutput(s[0], s[1], s[2], s[3], z, z, z, (0, 0, 0))
+
+
+class AdmittanceHandle:
+    """The handle part every master half shares: an :class:`Admittance` whose state is
+    the handle, the last output, and the node's overrides of both (the
+    :class:`MasterHalf` members :attr:`last`, :attr:`handle`, :meth:`reset_pose`,
+    :meth:`constrain`). A scheme's master derives from it and adds its rendering."""
+
+    def __init__(self, admittance: Admittance) -> None:
+        self.admittance = admittance
+        self._last = at_rest(admittance.state)
+
+    @property
+    def last(self) -> MasterOutput:
+        return self._last
+
+    @property
+    def handle(self) -> AdmittanceState:
+        return self.admittance.state
+
+    def reset_pose(self, p_W_tip_m: Sequence[float], quat_W_tool_wxyz: Sequence[float]) -> None:
+        self.admittance.reset(p_W_tip_m, quat_W_tool_wxyz)
+        self._last = at_rest(self.admittance.state)
+
+    def constrain(self, out: MasterOutput, v_W_m_per_s: Vec3, omega_W_rad_per_s: Vec3) -> None:
+        self.admittance.reset(out.p_W_tip_m, out.quat_W_tool_wxyz, v_W_m_per_s, omega_W_rad_per_s)
+        self._last = out
 
 
 class SlaveReport(Protocol):

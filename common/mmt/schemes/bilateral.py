@@ -24,9 +24,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from mmt.core.admittance import Admittance, AdmittanceConfig, AdmittanceState, VecLike
+from mmt.core.admittance import Admittance, AdmittanceConfig, VecLike
 from mmt.master.virtual_env import rotate_wxyz
-from mmt.schemes.base import MasterOutput, MasterSetup, Vec3
+from mmt.schemes.base import AdmittanceHandle, MasterOutput, MasterSetup, Vec3
 
 __all__ = ["PRESET", "PortMaster"]
 
@@ -36,39 +36,20 @@ PRESET = AdmittanceConfig.mmt()
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
 
 
-class PortMaster:
+class PortMaster(AdmittanceHandle):
     """Admittance + a scheme's port law (module doc). Subclasses implement
     :meth:`_force` (and the ``command`` of the :class:`~mmt.schemes.base.MasterHalf`)."""
 
     def __init__(self, setup: MasterSetup) -> None:
         self.dt_s = setup.dt_s
         adm_cfg = setup.admittance if setup.admittance is not None else PRESET
-        self.admittance = Admittance(adm_cfg, setup.p_W_tip_m, setup.quat_W_tool_wxyz)
+        super().__init__(Admittance(adm_cfg, setup.p_W_tip_m, setup.quat_W_tool_wxyz))
         self.r_tool_m = setup.virtual_env.r_tool_m
-        s = self.admittance.state
-        self._last = MasterOutput(s[0], s[1], s[2], s[3], _ZERO, _ZERO, _ZERO, (0, 0, 0))
         self.v_port_m_per_s: Vec3 = _ZERO  # ẋ_m the last force was computed at
-
-    @property
-    def last(self) -> MasterOutput:
-        return self._last
-
-    @property
-    def handle(self) -> AdmittanceState:
-        return self.admittance.state
 
     @property
     def settled(self) -> bool:
         return True  # nothing blends in: the brake lets go when the link is back
-
-    def reset_pose(self, p_W_tip_m: Sequence[float], quat_W_tool_wxyz: Sequence[float]) -> None:
-        self.admittance.reset(p_W_tip_m, quat_W_tool_wxyz)
-        s = self.admittance.state
-        self._last = MasterOutput(s[0], s[1], s[2], s[3], _ZERO, _ZERO, _ZERO, (0, 0, 0))
-
-    def constrain(self, out: MasterOutput, v_W_m_per_s: Vec3, omega_W_rad_per_s: Vec3) -> None:
-        self.admittance.reset(out.p_W_tip_m, out.quat_W_tool_wxyz, v_W_m_per_s, omega_W_rad_per_s)
-        self._last = out
 
     def link_lost(self) -> None:
         """Nothing here: each scheme's port law handles a silent link (see ``_force``)."""

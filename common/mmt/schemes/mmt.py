@@ -29,16 +29,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mmt.core.admittance import Admittance, AdmittanceConfig, AdmittanceState, VecLike
+from mmt.core.admittance import Admittance, AdmittanceConfig, VecLike
 from mmt.core.deadband import Deadband, Send
 from mmt.master.virtual_env import VirtualEnvironment
 from mmt.schemes.base import (
+    AdmittanceHandle,
     Desired,
     MasterOutput,
     MasterSetup,
     Scheme,
     SlaveSetup,
-    Vec3,
     estimate_message,
 )
 from mmt.schemes.registry import register
@@ -49,7 +49,6 @@ if TYPE_CHECKING:  # the slave's robot stack (MuJoCo) is not loaded for a type
 
 __all__ = ["SCHEME", "MmtMaster", "MmtSlave", "pose_command"]
 
-_ZERO: Vec3 = (0.0, 0.0, 0.0)
 PRESET = AdmittanceConfig.mmt()
 
 
@@ -79,41 +78,18 @@ def pose_command(
     )
 
 
-def at_rest(state: AdmittanceState) -> MasterOutput:
-    """A handle at ``state``, nothing rendered."""
-    s = state
-    return MasterOutput(s[0], s[1], s[2], s[3], _ZERO, _ZERO, _ZERO, (0, 0, 0))
-
-
-class MmtMaster:
+class MmtMaster(AdmittanceHandle):
     """Admittance + virtual environment (module doc); a :class:`~mmt.schemes.base.MasterHalf`."""
 
     def __init__(self, setup: MasterSetup) -> None:
         self.dt_s = setup.dt_s
         adm_cfg = setup.admittance if setup.admittance is not None else PRESET
         self.ve = VirtualEnvironment(setup.virtual_env, setup.dt_s)
-        self.admittance = Admittance(adm_cfg, setup.p_W_tip_m, setup.quat_W_tool_wxyz)
-        self._last = at_rest(self.admittance.state)
-
-    @property
-    def last(self) -> MasterOutput:
-        return self._last
-
-    @property
-    def handle(self) -> AdmittanceState:
-        return self.admittance.state
+        super().__init__(Admittance(adm_cfg, setup.p_W_tip_m, setup.quat_W_tool_wxyz))
 
     @property
     def settled(self) -> bool:
         return self.ve.settled
-
-    def reset_pose(self, p_W_tip_m: Sequence[float], quat_W_tool_wxyz: Sequence[float]) -> None:
-        self.admittance.reset(p_W_tip_m, quat_W_tool_wxyz)
-        self._last = at_rest(self.admittance.state)
-
-    def constrain(self, out: MasterOutput, v_W_m_per_s: Vec3, omega_W_rad_per_s: Vec3) -> None:
-        self.admittance.reset(out.p_W_tip_m, out.quat_W_tool_wxyz, v_W_m_per_s, omega_W_rad_per_s)
-        self._last = out
 
     def link_lost(self) -> None:
         """Fade the rendered force to zero without a perceivable step."""
