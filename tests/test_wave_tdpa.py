@@ -73,25 +73,38 @@ def test_wave_port_power_identity_and_zero_delay_identity() -> None:
 
 
 def test_wave_matched_slave_does_not_reflect_unmatched_does() -> None:
-    """Matched (W9): the returning wave carries only the force, no echo of u; unmatched
-    (W10) in free space returns the incoming wave whole (Γ = +1)."""
+    """Matched (W9, M_s = 0): the returning wave carries only the force, no echo of u;
+    unmatched (W10) in free space returns the incoming wave whole (Γ = +1). With the
+    termination mass (W7) the matched slave reflects only while the mass accelerates:
+    under a steady wave nothing returns and ẋ_sd = u/√(2b), the master's velocity."""
+    b = 100.0
+    u = (0.3, -0.2, 0.5)
     for matched, expect_echo in ((True, False), (False, True)):
-        s = WaveSlave(WaveConfig(match_slave=matched), DT)
-        s.receive(0, (0.3, -0.2, 0.5), (0.3 * DT, -0.2 * DT, 0.5 * DT))
+        s = WaveSlave(WaveConfig(match_slave=matched, slave_mass_kg=0.0), DT)
+        s.receive(0, u, tuple(x * DT for x in u))
         o = s.step((0.0, 0.0, 0.0))
         if expect_echo:
             assert o.v == pytest.approx(o.u_in)
         else:
             assert o.v == pytest.approx((0.0, 0.0, 0.0))
-            # matched slave in free space: commanded velocity = u / √(2b) = master velocity
-            b = 100.0
-            assert o.v_W_tip_des_m_per_s == pytest.approx(
-                tuple(x / math.sqrt(2 * b) for x in o.u_in)
-            )
+            assert o.v_W_tip_des_m_per_s == pytest.approx(tuple(x / math.sqrt(2 * b) for x in u))
+    s = WaveSlave(WaveConfig(slave_mass_kg=0.5), DT)
+    first = None
+    for k in range(100):  # 100 ms ≫ M_s/(2b) = 2.5 ms
+        s.receive(k, u, tuple(x * DT * (k + 1) for x in u))
+        o = s.step((0.0, 0.0, 0.0))
+        first = o.v if first is None else first
+    assert max(abs(x) for x in first) > 0.5 * max(abs(x) for x in u)  # the mass reflects
+    assert o.v == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    assert o.v_W_tip_des_m_per_s == pytest.approx(tuple(x / math.sqrt(2 * b) for x in u))
 
 
 def test_wave_integrals_make_free_space_drift_free() -> None:
-    """x_sd = x_m(t − T) once the force has been zero for a round trip, after a contact."""
+    """x_sd = x_m(t − T) once the force has been zero for a round trip and the termination
+    mass is at rest (its term M_s ẋ_sd of the integral form vanishes), after a contact.
+    This test's master is an ideal velocity source (Γ = −1): the steps' high-frequency
+    content, which the mass reflects, bounces between the ends with zero integral and
+    dies out over the rest (4 s here; 1 s leaves 2e-8 m)."""
     cfg = WaveConfig()
     m, s = WaveMaster(cfg, DT), WaveSlave(cfg, DT)
     d = 25
@@ -99,8 +112,8 @@ def test_wave_integrals_make_free_space_drift_free() -> None:
     q_sm: list = []
     x_m = [0.0, 0.0, 0.0]
     xs_hist = []
-    for k in range(3000):
-        v = (0.05 * math.sin(k * 0.01), 0.0, -0.02 if k < 1000 else 0.0)
+    for k in range(6000):
+        v = (0.05 * math.sin(k * 0.01) if k < 2000 else 0.0, 0.0, -0.02 if k < 1000 else 0.0)
         f = (0.0, 0.0, 8.0 if 300 <= k < 1200 else 0.0)  # a contact force for a while
         mo = m.step(v)
         x_m = [x_m[i] + v[i] * DT for i in range(3)]
@@ -238,16 +251,30 @@ def test_tdpa_without_passivity_controller_goes_unstable() -> None:
 
 
 def test_wave_without_impedance_matching_goes_unstable() -> None:
-    """(b) wave: same plate, unfiltered, 0 / 20 / 100 ms: matched both ends it is bounded;
-    with the matching removed (controller reflections) the loop diverges, although the
-    delayed wave channel alone still generates no energy (the energy comes from the
-    reflections through the sampled slave force loop)."""
-    for rt in (0, 20, 100):
+    """(b) wave: same plate, unfiltered, 20 / 100 / 500 ms: matched at both ends it is
+    bounded; with the matching removed the waves bounce between the ends every round trip
+    and the contact force swings (peak more than twice the matched run's; at 100 ms the
+    loop diverges), although the delayed wave channel alone still generates no energy (the
+    energy comes from the reflections through the sampled slave force loop). The real
+    system's version, with the reflections measured, is in tests/test_passivity_schemes.py."""
+    for rt in (20, 100, 500):
         on = _run("wave", rt, ContactLaw.steel_plate())
         off = _run("wave", rt, ContactLaw.steel_plate(), match_master=False, match_slave=False)
         assert _bounded(on), rt
-        assert not _bounded(off), rt
+        assert np.abs(off.f_s_N).max() > 2.0 * np.abs(on.f_s_N).max(), rt
         assert off.generated_J.max() <= E_TOL_J  # the channel itself stays passive
+    off = _run("wave", 100, ContactLaw.steel_plate(), match_master=False, match_slave=False)
+    assert not _bounded(off)
+
+
+def test_wave_termination_mass_keeps_the_unmatched_loop_sampled_stable() -> None:
+    """(W7): the unmatched scheme at 0 ms diverges with a massless termination (the
+    sampled force loop ``ẋ_sd = (√(2b)u − F_e)/b`` on the stiff plate) and stays bounded
+    with M_s = 0.5 kg; the matched scheme is bounded with either."""
+    off = {"match_master": False, "match_slave": False}
+    assert not _bounded(_run("wave", 0, ContactLaw.steel_plate(), slave_mass_kg=0.0, **off))
+    assert _bounded(_run("wave", 0, ContactLaw.steel_plate(), slave_mass_kg=0.5, **off))
+    assert _bounded(_run("wave", 0, ContactLaw.steel_plate(), slave_mass_kg=0.0))
 
 
 def test_wave_master_matching_reduces_reflections_at_long_delay() -> None:

@@ -35,22 +35,46 @@ between the two ends every round trip. With ``b_M`` in parallel the line sees
 ``b_M = b``. It costs free-space drag ``b_M ẋ`` but no static force: the hold force, and
 so the perceived stiffness, is unchanged.
 
-**Slave side** (admittance causality: force in, velocity/position command out), matched
-by the same parallel damper b at its port (grounded, on the commanded velocity)::
+**Slave side** (admittance causality: force in, velocity/position command out). The
+channel's slave end drives a *virtual slave termination*: a mass ``M_s`` with the matching
+damper b to ground, pushed by the port force and pushing on the environment through the
+measured force; its velocity is the command (implicit Euler, k the tick)::
 
-    F_port = F_e + b ẋ_sd,   F_e = −f_s (measured)                     (W6)
-    ẋ_sd = (√(2b) u_s − F_port) / b                                    (W7, from W1)
-    ⇒ ẋ_sd = (√(2b) u_s − F_e) / (2b)                                  (W8)
-    ⇒ v_s  = −F_e / √(2b)                                              (W9)
+    F_port = √(2b) u_s − b ẋ_sd                     (port force, from W1)   (W6)
+    M_s (ẋ_sd,k − ẋ_sd,k−1)/dt = F_port − b ẋ_sd,k − F_e,  F_e = −f_s (measured)
+    ⇒ ẋ_sd,k = (M_s/dt ẋ_sd,k−1 + √(2b) u_s − F_e) / (M_s/dt + 2b)         (W7)
+    v_s = (b ẋ_sd − F_port)/√(2b) = √(2b) ẋ_sd − u_s                        (W8)
+    (M_s = 0: ẋ_sd = (√(2b) u_s − F_e)/(2b), v_s = −F_e/√(2b))              (W9)
 
-The line sees ``Z_s + b`` (Z_s: servoed slave and environment), reflection coefficient
-``Z_s / (Z_s + 2b)``: zero in free space, where an unmatched, well-tracking slave (Z_s ≈ 0)
-would return every wave (Γ = +1) and the operator would feel his own motion a round trip
-later; against a wall the reflection is the contact information, and (W9) shows that the
-returning wave carries exactly the measured force and no echo of ``u_s``. In free space
-nothing returns, so ``u_s = √(2b) ẋ_m(t − T)`` and (W8) gives ``ẋ_sd = ẋ_m(t − T)``: the
-matched damper costs no velocity tracking. Unmatched (``match_slave=False``):
-``F_port = F_e``, ``ẋ_sd = (√(2b)u_s − F_e)/b``, ``v_s = u_s − √(2/b) F_e`` (W10).
+*Why the mass.* With M_s = 0 the termination is a pure damper 2b between the measured
+force and the velocity command: a force sample moves the next command by
+``δẋ = δF/(2b)``, and the wrist sensor's inertia compensation (the tool's mass m_t times a
+second difference of the rigid flange motion, a tick late: :mod:`mmt.slave.sensor`) reads
+that jump back as ``m_t δẋ/dt``. The loop gain at the Nyquist frequency is
+``m_t/(2b dt)`` ≈ 1.04 for m_t = 0.21 kg and b = 100 N·s/m: the slave rang at 500 Hz in
+free space (±3 N measured, 0 J from the channel, which only sees waves) and the
+sampled stiff-contact loop chattered on the plate. A termination mass makes the gain
+``m_t/(M_s + 2b dt)`` (0.3 at M_s = 0.5 kg). The contact mode of the termination on an
+object of stiffness K is ``√(K/M_s)`` with damping ratio ``b/√(K M_s)`` (steel plate, series
+≈ 20 kN/m, M_s = 0.5 kg: 32 Hz, ζ ≈ 1), well inside the 1 kHz loop.
+
+*Passivity* of the termination (the slave node logs ``F_e ẋ_sd`` as the channel's power
+into the slave): ``F_e ẋ_sd = F_port ẋ_sd − b ẋ_sd² − M_s (ẋ_sd,k − ẋ_sd,k−1) ẋ_sd,k`` and
+``M_s (ẋ_k − ẋ_k−1) ẋ_k ≥ ½ M_s (ẋ_k² − ẋ_k−1²)`` (implicit Euler), so the logged energy
+into the slave never exceeds what the wave channel delivered, minus the damper's and
+the mass's share: the termination is passive. (A low-pass filter on the measured force
+would also break the 500 Hz loop but is not passive in this sense.)
+
+*Matching.* The line sees ``M_s s + b + Z_s`` (Z_s: servoed slave and environment),
+reflection coefficient ``(M_s s + Z_s)/(M_s s + Z_s + 2b)``: zero in free space below
+``2b/M_s`` (400 rad/s at M_s = 0.5 kg, b = 100), where an unmatched, well-tracking slave
+(Z_s ≈ 0) would return every wave (Γ = +1) and the operator would feel his own motion a
+round trip later; against a wall the reflection is the contact information, and at
+M_s = 0 (W9) shows that the returning wave carries exactly the measured force and no
+echo of ``u_s``. In free space nothing returns, so ``u_s = √(2b) ẋ_m(t − T)`` and (W7)
+gives ``ẋ_sd → ẋ_m(t − T)`` (lagged by ``M_s/(2b)``, 2.5 ms). Unmatched
+(``match_slave=False``): no grounded damper, ``ẋ_sd,k = (M_s/dt ẋ_sd,k−1 + √(2b) u_s −
+F_e)/(M_s/dt + b)``, ``v_s = √(2b) ẋ_sd − u_s`` (W10).
 
 **Wave filtering.** Every incoming wave is low-passed, ``y ← y + a (x − y)``,
 ``a = 1 − exp(−2π f_c dt)`` (W11): a first-order filter with DC gain 1 and |H| ≤ 1 at
@@ -60,9 +84,10 @@ high-frequency content of the reflected wave (the step of a wall contact returns
 step in v; unfiltered it is rendered as a force step and excites the master).
 
 **Position drift and wave integrals.** Each message carries the wave sample and its
-integral ``U = Σ u dt`` (``V = Σ v dt``). With (W8) the slave command is a function of
-integrals only, ``x_sd = x_sd0 + (√(2b) U_s − P_e) / (2b)`` with ``P_e = Σ F_e dt``, and with
-(W4), (W9) ``U_m = √(2b) x_m − V_m``, ``V_s = −P_e/√(2b)``, so
+integral ``U = Σ u dt`` (``V = Σ v dt``). With (W7) the slave command is a function of
+integrals only, ``x_sd = x_sd0 + (√(2b) U_s − P_e − M_s ẋ_sd) / (2b)`` with
+``P_e = Σ F_e dt`` (summing W7; the mass term vanishes at rest), and with (W4), (W9)
+``U_m = √(2b) x_m − V_m``, ``V_s = −P_e/√(2b)``, so at rest
 ``x_sd(t) = x_m(t − T) − (P_e(t) − P_e(t − 2T)) / (2b)``: once the force has been zero for a
 round trip the command equals the delayed master position exactly (no accumulated drift
 from rounding or filtering; a filter's integral lags by ``τ y`` and returns to 0 with the
@@ -117,7 +142,11 @@ class WaveConfig:
       channel compliance (T + τ)/b, i.e. costs stiffness).
     - ``match_master`` / ``master_matching_N_s_per_m``: the parallel matching damper b_M
       (W5); ``None`` = b of the axis.
-    - ``match_slave``: matched slave controller (W6)-(W9), else (W10).
+    - ``match_slave``: matched slave termination (W6)-(W8), else (W10).
+    - ``slave_mass_kg``: M_s of the slave termination (W7); 0 = a pure damper, which
+      rings at the Nyquist frequency with the wrist sensor's inertia compensation for
+      b < m_t/(2 dt) (module doc). 0.5 kg: loop gain 0.3 at b = 100 N·s/m, contact mode
+      on the steel plate critically damped.
     """
 
     impedance_N_s_per_m: tuple[float, float, float] = (100.0, 100.0, 100.0)
@@ -125,6 +154,7 @@ class WaveConfig:
     match_master: bool = True
     master_matching_N_s_per_m: tuple[float, float, float] | None = None
     match_slave: bool = True
+    slave_mass_kg: float = 0.5
 
     def __post_init__(self) -> None:
         if len(self.impedance_N_s_per_m) != 3:
@@ -132,6 +162,7 @@ class WaveConfig:
         for i, b in enumerate(self.impedance_N_s_per_m):
             require_positive(f"impedance_N_s_per_m[{i}]", b)
         require_nonnegative("filter_cutoff_hz", self.filter_cutoff_hz)
+        require_nonnegative("slave_mass_kg", self.slave_mass_kg)
         if self.master_matching_N_s_per_m is not None:
             if len(self.master_matching_N_s_per_m) != 3:
                 raise ConfigError("master_matching_N_s_per_m: expected 3 values")
@@ -283,8 +314,8 @@ class WaveSlaveOut(NamedTuple):
     """One slave tick. Send ``v`` and ``v_integral`` (with the tick) to the master."""
 
     p_W_tip_des_m: Vec3  # position command for the slave's servo (Σ ẋ_sd dt)
-    v_W_tip_des_m_per_s: Vec3  # ẋ_sd (W8 / W10), velocity feed-forward
-    v: Vec3  # outgoing wave (W9 / W10)
+    v_W_tip_des_m_per_s: Vec3  # ẋ_sd (W7 / W10), velocity feed-forward
+    v: Vec3  # outgoing wave (W8 / W10)
     v_integral: Vec3  # Σ v dt
     u_in: Vec3  # incoming wave used (reconstructed + filtered)
     power_out_W: Vec3  # F_port ẋ_sd = ½(u² − v²): power out of the channel at this port
@@ -310,6 +341,8 @@ class WaveSlave:
         self._b = (float(b[0]), float(b[1]), float(b[2]))
         self._s2b = tuple(math.sqrt(2.0 * x) for x in self._b)
         self._matched = self.config.match_slave
+        self._m_dt = self.config.slave_mass_kg / self.dt_s  # M_s/dt of (W7)
+        self._vd = [0.0, 0.0, 0.0]  # ẋ_sd of the last tick
         self._xd = [float(c) for c in p_W_tip0_m]
         self._V = [0.0, 0.0, 0.0]
         self._E = [0.0, 0.0, 0.0]
@@ -326,16 +359,17 @@ class WaveSlave:
         vd = [0.0, 0.0, 0.0]
         vw = [0.0, 0.0, 0.0]
         p = [0.0, 0.0, 0.0]
+        m_dt, vprev = self._m_dt, self._vd
         for i in range(3):
             fe = -float(f_env_N[i])  # F_e = −f_s
+            drive = m_dt * vprev[i] + s2b[i] * uin[i] - fe
             if self._matched:
-                vdi = (s2b[i] * uin[i] - fe) / (2.0 * b[i])  # eq. (W8)
-                vwi = -fe / s2b[i]  # eq. (W9)
-                fport = fe + b[i] * vdi  # eq. (W6)
+                vdi = drive / (m_dt + 2.0 * b[i])  # eq. (W7)
             else:
-                vdi = (s2b[i] * uin[i] - fe) / b[i]  # eq. (W10)
-                vwi = uin[i] - 2.0 * fe / s2b[i]  # eq. (W10): u − √(2/b) F_e
-                fport = fe
+                vdi = drive / (m_dt + b[i])  # eq. (W10)
+            fport = s2b[i] * uin[i] - b[i] * vdi  # eq. (W6)
+            vwi = s2b[i] * vdi - uin[i]  # eq. (W8) / (W10)
+            vprev[i] = vdi
             xd[i] += vdi * dt
             vd[i] = vdi
             vw[i] = vwi

@@ -6,7 +6,7 @@ the nodes. Per tick::
     master: latch every arrived WaveReply (v, Σv) → WaveMaster.step(ẋ_m)
             render f_m (W5) on the handle; send WaveCommand(pose, u, Σu)
     slave:  latch the newest WaveCommand (u, Σu) → WaveSlave.step(f_measured(k−1))
-            track x_sd (W8, integrals), ẋ_sd; send WaveReply(v, Σv, measured tip pose)
+            track x_sd (W7, integrals), ẋ_sd; send WaveReply(v, Σv, measured tip pose)
 
 Parameters: ``[schemes.wave]`` of the scenario (:class:`mmt.core.wave.WaveConfig`:
 ``impedance_N_s_per_m`` per axis, ``filter_cutoff_hz``, ``match_master``,
