@@ -2,11 +2,12 @@
 
 Lockstep runs of the steel plate (ground truth: the simulated contact force and the
 logged port powers, see :mod:`mmt.scenarios.evaluation`): the channel energy of the
-passivity observer stays ≤ :data:`ENERGY_TOL_J`; switching the passivity controller off
-makes the same scenario generate energy and lose stability (the mechanism, not luck,
-keeps it stable); the perceived stiffness at 0 ms. The full grid (both objects, 0 to
-2000 ms, all four controllers) is ``scripts/scheme_table.py`` (README table). Also the
-``[schemes.<name>]`` tables: validated, one-line errors.
+passivity observer stays ≤ :data:`ENERGY_TOL_J`; switching TDPA's passivity controller
+off makes the same scenario generate energy and lose stability, removing the wave
+scheme's impedance matching makes the waves reflect and the positions diverge (each
+mechanism, not luck, keeps its scheme stable); the perceived stiffness at 0 ms. The full
+grid (both objects, 0 to 2000 ms, all four controllers) is ``scripts/scheme_table.py``
+(README table). Also the ``[schemes.<name>]`` tables: validated, one-line errors.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from mmt.core.configio import from_dict, to_dict
@@ -41,10 +43,13 @@ POINTS: list[tuple[str, str, float, dict[str, Any]]] = [
     ("wave_0", "wave", 0.0, {}),
     ("tdpa_100", "tdpa", 100.0, {}),
     ("tdpa_pc_off_100", "tdpa", 100.0, {"tdpa": {"passivity_control": False}}),
+    ("wave_100", "wave", 100.0, {}),
+    ("wave_unmatched_100", "wave", 100.0, {"wave": {"match_master": False, "match_slave": False}}),
 ]
 
 
 def _run(tmp: Path, name: str, controller: str, rt_ms: float, tables: dict[str, Any]) -> Any:
+    """The run's report, with its folder under ``"_run_dir"`` (for the telemetry)."""
     scn = resolve_scenario("steel_plate").with_overrides(
         controller=controller, delay_ms=(rt_ms / 2.0, rt_ms / 2.0)
     )
@@ -53,7 +58,7 @@ def _run(tmp: Path, name: str, controller: str, rt_ms: float, tables: dict[str, 
     scn = from_dict(ScenarioConfig, data)
     out = run_scenario(scn, run_dir=tmp / name, clock="lockstep", rerun=["off"], quiet=True)
     assert out.ok, out.failure
-    return out.report
+    return {**out.report, "_run_dir": tmp / name}
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +69,7 @@ def reports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         return {k: f.result() for k, f in futs.items()}
 
 
-@pytest.mark.parametrize("name", ["tdpa_0", "wave_0", "tdpa_100"])
+@pytest.mark.parametrize("name", ["tdpa_0", "wave_0", "tdpa_100", "wave_100"])
 def test_stable_and_the_channel_generates_no_energy(reports: dict[str, Any], name: str) -> None:
     rep = reports[name]
     m = rep["metrics"]
@@ -90,14 +95,54 @@ def test_tdpa_perceived_stiffness_at_zero_delay(reports: dict[str, Any]) -> None
     assert frac is not None and 0.8 <= frac <= 1.2, frac
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 79 %: the wave channel's compliance T/b (b = 100 N·s/m, one tick "
-    "each way plus the force sample) is in series with the plate (README)",
-)
 def test_wave_perceived_stiffness_at_zero_delay(reports: dict[str, Any]) -> None:
+    """≥ 80 % at 0 ms. What limits it is the wave channel's compliance ``T_loop/(2b)`` in
+    series with the plate (T_loop: the lockstep loop of two to three ticks); it was 79 %
+    while the massless slave termination rang at 500 Hz with the sensor's inertia
+    compensation (``mmt.core.wave``, eq. W7: the termination mass is what removed it; b
+    is unchanged)."""
     frac = reports["wave_0"]["metrics"]["perceived_stiffness_frac"]
     assert frac is not None and frac >= 0.8, frac
+
+
+def _returned_wave_fraction(run_dir: Path, cfg: WaveConfig) -> float:
+    """Energy of the wave that came back to the master over the energy it sent, in free
+    space (the approach, script phase 0), per axis summed: 0 without reflections, 1 when
+    every wave returns. From the master's telemetry: the port velocity of tick k is the
+    handle's state after tick k − 1; (W5) solved for the returning wave,
+    ``v_m = (f_m + (b + b_M) ẋ_m)/√(2b)``, and (W4) ``u_m = √(2b) ẋ_m − v_m``."""
+    m = np.load(run_dir / "telemetry_master.npz")
+    b = np.asarray(cfg.impedance_N_s_per_m)
+    bm = np.asarray(cfg.matching_damping())
+    vh = m["v_handle_m_per_s"]
+    v_port = np.vstack([np.zeros((1, 3)), vh[:-1]])
+    v_in = (m["f_ve_N"] + (b + bm) * v_port) / np.sqrt(2.0 * b)  # eq. (W5)
+    u = np.sqrt(2.0 * b) * v_port - v_in  # eq. (W4)
+    rows = np.flatnonzero(m["phase"] == 0)
+    return float(np.sum(v_in[rows] ** 2) / np.sum(u[rows] ** 2))
+
+
+def test_wave_without_impedance_matching_reflects_and_diverges(
+    reports: dict[str, Any],
+) -> None:
+    """Same scenario and delay as ``wave_100``, only the matching removed at both ends.
+    The witness is not energy (the delayed wave channel stays passive either way) but
+    what matching prevents: wave reflections (in free space the unmatched slave returns
+    the whole wave, Γ = +1; matched almost nothing) and, through them, the master and
+    slave positions drifting apart and the contact losing stability."""
+    on, off = reports["wave_100"], reports["wave_unmatched_100"]
+    r_on = _returned_wave_fraction(on["_run_dir"], WaveConfig())
+    r_off = _returned_wave_fraction(
+        off["_run_dir"], WaveConfig(match_master=False, match_slave=False)
+    )
+    assert r_on < 0.01 and r_off > 0.5, (r_on, r_off)
+    m_on, m_off = on["metrics"], off["metrics"]
+    assert m_on["stable"] and not m_off["stable"]
+    # matched, the hold's offset is the channel compliance F T/b (≈ 5 mm at 10 N, 50 ms);
+    # unmatched the positions run apart by an order of magnitude more
+    assert m_on["drift_max_mm"] < 10.0 and m_off["drift_max_mm"] > 50.0, (m_on, m_off)
+    for m in (m_on, m_off):
+        assert m["channel_energy_generated_J"] <= ENERGY_TOL_J
 
 
 def test_drift_is_reported_and_small_at_zero_delay(reports: dict[str, Any]) -> None:
