@@ -170,6 +170,7 @@ BASE = textwrap.dedent(
         ("wave", "[schemes.wave]\nimpedance_N_s_per_m = [100, 0, 100]", ["schemes.wave", "[1]"]),
         ("wave", "[schemes.wave]\nimpedance_N_s_per_m = [100, 100]", ["expected 3"]),
         ("wave", "[schemes.wave]\nfilter_cutoff_hz = -1", ["filter_cutoff_hz"]),
+        ("wave", "[schemes.wave]\nslave_mass_kg = -0.5", ["slave_mass_kg"]),
         ("wave", "[schemes.wave]\nbogus = 1", ["schemes.wave.bogus", "unknown key"]),
         ("tdpa", "[schemes.tdpa]\npassivity_control = 1", ["passivity_control", "true"]),
         ("tdpa", "[schemes.tdpa]\ndrift_max_speed_m_per_s = 0", ["drift_max_speed"]),

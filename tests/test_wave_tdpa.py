@@ -203,6 +203,8 @@ def test_config_validation() -> None:
         WaveConfig(impedance_N_s_per_m=(1.0, -1.0, 1.0))
     with pytest.raises(ConfigError, match="filter_cutoff_hz"):
         WaveConfig(filter_cutoff_hz=-1.0)
+    with pytest.raises(ConfigError, match="slave_mass_kg"):
+        WaveConfig(slave_mass_kg=-0.1)
     with pytest.raises(ConfigError, match="drift_max_speed"):
         TdpaConfig(drift_max_speed_m_per_s=0.0)
 
