@@ -153,6 +153,59 @@ def test_wave_receiver_loss_never_creates_energy_and_catches_up() -> None:
     assert max(abs(b) for b in rx.backlog) < 0.05 * max(abs(b) for b in big)
 
 
+def _bursty_free_space(
+    credit: bool, monkeypatch: pytest.MonkeyPatch
+) -> tuple[float, float, float, int]:
+    """Master and slave in free space, 20 ms each way, bursts of 6 lost messages master →
+    slave every 97 ticks while the master moves 4 s, then rests 2 s. Returns the slave
+    command's error against the delayed master position at the end of the motion and at
+    the end, the largest energy the logged network generated (master ``f·ẋ``; the slave's
+    ``F_e ẋ_sd`` is 0 in free space) and the slave receiver's clipped ticks."""
+    if not credit:  # the mechanism off: the matching dampers fund nothing
+        monkeypatch.setattr(WaveReceiver, "credit", lambda self, e: None)
+    cfg = WaveConfig()
+    m, s = WaveMaster(cfg, DT), WaveSlave(cfg, DT)
+    d = 20
+    q_ms: list = []
+    q_sm: list = []
+    x_m = 0.0
+    hist = []
+    e_gen = e_max = err_moving = 0.0
+    for k in range(6000):
+        v = (0.05 * math.sin(k * 0.004) + 0.03 if k < 4000 else 0.0, 0.0, 0.0)
+        mo = m.step(v)
+        x_m += v[0] * DT
+        hist.append(x_m)
+        e_gen += mo.f_env_N[0] * v[0] * DT
+        e_max = max(e_max, e_gen)
+        if k % 97 >= 6:
+            q_ms.append((k, mo.u, mo.u_integral))
+        while q_ms and q_ms[0][0] <= k - d:
+            s.receive(*q_ms.pop(0))
+        so = s.step((0.0, 0.0, 0.0))
+        q_sm.append((k, so.v, so.v_integral))
+        while q_sm and q_sm[0][0] <= k - d:
+            m.receive(*q_sm.pop(0))
+        if k == 3999:
+            err_moving = so.p_W_tip_des_m[0] - hist[-1 - d]
+    return err_moving, so.p_W_tip_des_m[0] - hist[-1 - d], e_max, s.rx.clipped_ticks
+
+
+def test_wave_loss_catch_up_is_funded_by_the_matching_dampers(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """(W13)-(W14): under bursty loss the slave keeps up with the master while it moves
+    and ends exactly at its position, and the logged network generates no energy. With
+    the damper credit switched off the bound of (W12) has no slack: the lost integral is
+    clipped away tick after tick and the slave stays millimetres behind, at rest too."""
+    moving, end, e_max, _ = _bursty_free_space(True, monkeypatch)
+    assert abs(moving) < 5e-5 and abs(end) < 1e-9, (moving, end)
+    assert e_max <= E_TOL_J
+    moving_off, end_off, e_max_off, clipped_off = _bursty_free_space(False, monkeypatch)
+    assert abs(moving_off) > 1e-3 and abs(end_off) > 1e-3, (moving_off, end_off)
+    assert clipped_off > 1000 and e_max_off <= E_TOL_J
+
+
 def test_wave_filter_is_passive() -> None:
     rng = np.random.default_rng(1)
     cfg = WaveConfig(filter_cutoff_hz=20.0)

@@ -102,6 +102,18 @@ sample adds ``½ s² dt``. The reconstructed wave sample is the integral backlog
 limited so that Σ ½ y² dt never exceeds this energy budget (W12): reconstruction never
 creates energy, and the backlog (hence the position) is caught up when the budget allows.
 Without loss this is the identity (to rounding).
+
+**Loss: the matching dampers fund the catch-up** (W13). The bound of (W12) has no slack:
+the burst's budget is spent on the first released tick, and afterwards each new sample
+brings only its own energy, so part of every burst's integral stayed unreleased while the
+sender kept moving (measured on the lossy link: master and slave 60–106 mm apart in free
+space). Each end's grounded matching damper (b_M at the master, b at the slave) dissipates
+``b ẋ² dt`` per tick of energy that came through the channel; that energy is credited to
+the local receiver's budget, ``budget ← budget + b ẋ² dt``. The channel alone may then
+release up to that much more than it received, but the network the nodes log (channel
+plus matching dampers, ``p_port_W``) still generates nothing: its energy is the wave
+channel's minus what the dampers dissipated, and the credits never exceed the latter.
+Without loss nothing is clipped and the credit changes nothing.
 """
 
 from __future__ import annotations
@@ -128,6 +140,8 @@ Vec3 = tuple[float, float, float]
 
 #: float slack (J) when comparing a reconstructed sample's energy with the budget
 _ENERGY_EPS_J = 1e-15
+#: s: time constant over which a backlog beyond this tick's sample is released (W14)
+CATCH_UP_TAU_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -204,6 +218,8 @@ class WaveReceiver:
         self._y = [0.0, 0.0, 0.0]  # filter state
         self.raw: Vec3 = (0.0, 0.0, 0.0)  # last reconstructed (unfiltered) sample
         self.clipped_ticks = 0  # ticks where the budget limited an axis
+        self._fresh = [0.0, 0.0, 0.0]  # sample of the newest message of this tick (W14)
+        self._k_c = self._dt / max(CATCH_UP_TAU_S, self._dt)
 
     def receive(self, tick: int, wave: VecLike, integral: VecLike) -> bool:
         """Latch one message; returns False (ignored) for a tick not newer than the last."""
@@ -221,8 +237,15 @@ class WaveReceiver:
                 e += 0.5 * lost * lost / ((n - 1) * dt)
             bud[i] += e
             tg[i] = big
+            self._fresh[i] = s
         self.last_tick = tick
         return True
+
+    def credit(self, energy_J: VecLike) -> None:
+        """Add energy dissipated locally by the matching damper to the budget (W13)."""
+        bud = self._budget
+        for i in range(3):
+            bud[i] += float(energy_J[i])
 
     def step(self) -> Vec3:
         """Release this tick's wave sample (energy-limited, W12) and filter it (W11)."""
@@ -230,8 +253,11 @@ class WaveReceiver:
         tg, used, bud, y = self._target, self._used, self._budget, self._y
         raw = [0.0, 0.0, 0.0]
         clipped = False
+        fresh, k_c = self._fresh, self._k_c
         for i in range(3):
-            s = (tg[i] - used[i]) / dt
+            sn = fresh[i]
+            s = sn + (tg[i] - used[i] - sn * dt) * k_c / dt  # eq. (W14)
+            fresh[i] = 0.0
             e = 0.5 * s * s * dt
             if e > bud[i] + _ENERGY_EPS_J:
                 lim = math.sqrt(2.0 * bud[i] / dt) if bud[i] > 0.0 else 0.0
@@ -291,15 +317,18 @@ class WaveMaster:
         f = [0.0, 0.0, 0.0]
         u = [0.0, 0.0, 0.0]
         p = [0.0, 0.0, 0.0]
+        cr = [0.0, 0.0, 0.0]
         for i in range(3):
             xd = float(v_W_master_m_per_s[i])
             fm = b[i] * xd - s2b[i] * vin[i]  # eq. (W3), port force F_m
             ui = s2b[i] * xd - vin[i]  # eq. (W4)
             f[i] = -fm - bm[i] * xd  # eq. (W5)
+            cr[i] = bm[i] * xd * xd * dt  # eq. (W13): the matching damper's dissipation
             u[i] = ui
             p[i] = fm * xd  # eq. (W2) = ½(u² − v²)
             big_u[i] += ui * dt
             en[i] += p[i] * dt
+        self.rx.credit(cr)
         return WaveMasterOut(
             (f[0], f[1], f[2]),
             (u[0], u[1], u[2]),
@@ -360,6 +389,7 @@ class WaveSlave:
         vw = [0.0, 0.0, 0.0]
         p = [0.0, 0.0, 0.0]
         m_dt, vprev = self._m_dt, self._vd
+        cr = [0.0, 0.0, 0.0]
         for i in range(3):
             fe = -float(f_env_N[i])  # F_e = −f_s
             drive = m_dt * vprev[i] + s2b[i] * uin[i] - fe
@@ -370,12 +400,15 @@ class WaveSlave:
             fport = s2b[i] * uin[i] - b[i] * vdi  # eq. (W6)
             vwi = s2b[i] * vdi - uin[i]  # eq. (W8) / (W10)
             vprev[i] = vdi
+            if self._matched:
+                cr[i] = b[i] * vdi * vdi * dt  # eq. (W13): the matching damper's dissipation
             xd[i] += vdi * dt
             vd[i] = vdi
             vw[i] = vwi
             p[i] = fport * vdi  # eq. (W2), = ½(u² − v²)
             big_v[i] += vwi * dt
             en[i] += p[i] * dt
+        self.rx.credit(cr)
         return WaveSlaveOut(
             (xd[0], xd[1], xd[2]),
             (vd[0], vd[1], vd[2]),
