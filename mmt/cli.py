@@ -7,7 +7,7 @@ Subcommands::
     mmt master [--scenario S] [--connect EP] ...     one process, realtime by default
     mmt run SCENARIO [--out DIR] [--controller C] [--delay-ms M2S[,S2M]] [--seed N]
                      [--clock lockstep|realtime] [--duration S] [--rerun MODE]
-    mmt sweep SCENARIO [--out DIR] [--jobs N] [--ray [ADDRESS]] [--resume]
+    mmt sweep SCENARIO [--out DIR] [--jobs N] [--ray [ADDRESS]] [--resume] [--full-grid] [--record]
     mmt certs DIR [--host H] [--add NAME]           CA + certificates for --tls DIR
     mmt demo                                         paper_session, live viewer, report
     mmt scenarios                                    list registered scenarios
@@ -147,6 +147,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume",
         action="store_true",
         help="finish the sweep in --out DIR: points complete there are kept, the rest run",
+    )
+    sweep.add_argument(
+        "--full-grid",
+        action="store_true",
+        help="every controller at every round trip and script (drops the grid's reduction)",
+    )
+    sweep.add_argument(
+        "--record",
+        action="store_true",
+        help="save each point's Rerun recording and report plots (off: figures only)",
     )
     _add_tls_option(sweep)
 

@@ -33,10 +33,8 @@ def _contact(rep: dict[str, Any], obj: str) -> dict[str, Any]:
     return found[0]
 
 
-@pytest.fixture(scope="module")
-def paper_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    out = tmp_path_factory.mktemp("paper") / "run"
-    return _run(resolve_scenario("paper_session"), out).report
+# paper_session, estimation_limit: session fixtures in conftest.py (shared with
+# test_published_figures.py)
 
 
 def test_every_registered_scenario_loads_and_runs_briefly(tmp_path: Path) -> None:
@@ -115,12 +113,12 @@ def test_controller_comparison_shows_what_the_paper_found(tmp_path: Path) -> Non
     assert holds["admittance_ff"] == {"steel_plate": False, "silicone_cube": True}
 
 
-def test_estimation_limit_identifies_the_series_stiffness(tmp_path: Path) -> None:
+def test_estimation_limit_identifies_the_series_stiffness(estimation_limit: dict[str, Any]) -> None:
     scn = resolve_scenario("estimation_limit")
     k_r = scn.slave.tool.mount_stiffness_N_per_m
     k_o = scn.slave.scene.materials["wall"].stiffness
     k_max = k_r * k_o / (k_r + k_o)
-    rep = _run(scn, tmp_path / "run").report
+    rep = estimation_limit
     wall = _contact(rep, "wall")
     assert wall["model"] == "kv"
     assert abs(wall["estimate"]["K"] - k_max) / k_max <= 0.05

@@ -121,9 +121,22 @@ def test_plan_covers_every_registered_controller_and_stretches_holds() -> None:
     assert {p.script for p in pts} == {"steel_plate", "silicone_cube", "foam_block"}
     assert len(grid.seeds) >= 3 and {p.seed for p in pts} == set(grid.seeds)
     assert max(p.round_trip_ms for p in pts) == 2000.0 and min(p.round_trip_ms for p in pts) == 0
-    assert len(pts) == 3 * len(names) * len(grid.round_trip_delays_ms) * len(grid.seeds)
+    # the reduced default grid: MMT everywhere; every other controller on the paper's two
+    # objects at both ends of the range, every seed
+    n_seeds, n_rtt = len(grid.seeds), len(grid.round_trip_delays_ms)
+    assert grid.full_controllers == ("mmt",)
+    for c in names:
+        mine = [p for p in pts if p.controller == c]
+        if c == "mmt":
+            assert len(mine) == 3 * n_rtt * n_seeds
+        else:
+            assert {p.script for p in mine} == {"steel_plate", "silicone_cube"}
+            assert {p.round_trip_ms for p in mine} == {0.0, 2000.0}
+            assert len(mine) == 2 * 2 * n_seeds
+    full = plan_points(dataclasses.replace(scn, sweep=grid.full_grid()))
+    assert len(full) == 3 * len(names) * n_rtt * n_seeds
     assert len({p.label for p in pts}) == len(pts)
-    for p in pts:
+    for p in full:
         holds = [g for g in p.scenario.master.operator.segments if g.kind == "hold"]
         assert holds and all(g.duration_s >= 2.0 + 2 * p.round_trip_ms / 1e3 - 1e-9 for g in holds)
         assert p.scenario.seed == p.seed and p.scenario.controller == p.controller
@@ -180,3 +193,31 @@ def test_issue13_acceptance(sweep: dict[str, Any], controller: str, rtt: int) ->
     assert p["phantom_max_N"] <= 0.5, p
     assert p["false_contacts_over_20ms"] == 0, p
     assert p["contacts_undetected"] == 0 and p["detection_latency_max_ms"] <= 50.0, p
+
+
+def test_points_run_longest_first_and_results_keep_grid_order(tmp_path: Path) -> None:
+    """The pool gets the longest points first; sweep.json keeps grid order."""
+    from mmt.scenarios.sweep import longest_first, plan_points
+
+    scn = resolve_scenario("delay_sweep")
+    pts = plan_points(scn)
+    order = longest_first([(p, tmp_path) for p in pts])
+    lengths = [pts[i].scenario.run_duration_s for i in order]
+    assert sorted(order) == list(range(len(pts)))
+    assert lengths == sorted(lengths, reverse=True) and lengths[0] > lengths[-1]
+
+
+def test_reduced_grid_is_checked() -> None:
+    from mmt.core.errors import ConfigError
+    from mmt.scenarios.config import SweepConfig
+
+    with pytest.raises(ConfigError, match="reduced_round_trip_delays_ms"):
+        SweepConfig(round_trip_delays_ms=(0.0, 100.0), reduced_round_trip_delays_ms=(50.0,))
+    with pytest.raises(ConfigError, match="reduced_scripts"):
+        SweepConfig(reduced_scripts=("nowhere",))
+    g = SweepConfig(
+        round_trip_delays_ms=(0.0, 100.0), full_controllers=("mmt",),
+        reduced_round_trip_delays_ms=(100.0,),
+    )  # fmt: skip
+    assert g.delays_for("mmt") == (0.0, 100.0) and g.delays_for("tdpa") == (100.0,)
+    assert g.full_grid().delays_for("tdpa") == (0.0, 100.0)

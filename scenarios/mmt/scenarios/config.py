@@ -89,6 +89,11 @@ class SweepConfig:
     lasts at least ``hold_min_s + hold_round_trips · round trip`` at each delay: the master
     learns what the slave felt a round trip after the slave felt it, so a fixed hold would
     leave the long delays no settled window to judge.
+
+    A reduced grid (what keeps the default sweep short; ``mmt sweep --full-grid`` drops the
+    reduction): ``full_controllers`` listed, every other controller runs only the round
+    trips ``reduced_round_trip_delays_ms`` (empty: all) on the scripts ``reduced_scripts``
+    (empty: all). ``full_controllers`` empty: no reduction.
     """
 
     round_trip_delays_ms: tuple[float, ...] = (0.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
@@ -97,6 +102,9 @@ class SweepConfig:
     seeds: tuple[int, ...] = ()
     hold_min_s: float = 0.0
     hold_round_trips: float = 0.0
+    full_controllers: tuple[ControllerKind, ...] = ()
+    reduced_round_trip_delays_ms: tuple[float, ...] = ()
+    reduced_scripts: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.round_trip_delays_ms:
@@ -113,6 +121,38 @@ class SweepConfig:
             raise ConfigError(f"seeds: must be distinct and >= 0, got {list(self.seeds)}")
         require_nonnegative("hold_min_s", self.hold_min_s)
         require_nonnegative("hold_round_trips", self.hold_round_trips)
+        for c in self.full_controllers:
+            schemes.get(c)
+        for d in self.reduced_round_trip_delays_ms:
+            if d not in self.round_trip_delays_ms:
+                raise ConfigError(
+                    f"reduced_round_trip_delays_ms: {d!r} is not in round_trip_delays_ms"
+                )
+        for name in self.reduced_scripts:
+            if name not in names:
+                raise ConfigError(f"reduced_scripts: {name!r} is not a script of the grid")
+
+    def is_full(self, controller: str) -> bool:
+        """Whether ``controller`` runs the whole grid (no reduction, or listed as full)."""
+        return not self.full_controllers or controller in self.full_controllers
+
+    def delays_for(self, controller: str) -> tuple[float, ...]:
+        """The round trips ``controller`` runs."""
+        if self.is_full(controller) or not self.reduced_round_trip_delays_ms:
+            return self.round_trip_delays_ms
+        return self.reduced_round_trip_delays_ms
+
+    def runs_script(self, controller: str, script: str | None) -> bool:
+        """Whether ``controller`` runs ``script`` (``None``: the scenario's own script)."""
+        if self.is_full(controller) or not self.reduced_scripts or script is None:
+            return True
+        return script in self.reduced_scripts
+
+    def full_grid(self) -> SweepConfig:
+        """The same grid without the reduction: every controller at every point."""
+        return dataclasses.replace(
+            self, full_controllers=(), reduced_round_trip_delays_ms=(), reduced_scripts=()
+        )
 
     def controller_names(self) -> tuple[str, ...]:
         """The controllers swept: the listed ones, or every registered scheme."""

@@ -271,9 +271,17 @@ def _plots(
 
 
 def write_report(
-    run_dir: Path, scn: ScenarioConfig, *, clock: str, status: dict[str, Any]
+    run_dir: Path,
+    scn: ScenarioConfig,
+    *,
+    clock: str,
+    status: dict[str, Any],
+    plots: bool = True,
 ) -> dict[str, Any]:
-    """Evaluate the run folder and write report.json / report.md / plots; return the report."""
+    """Evaluate the run folder and write report.json / report.md / plots; return the report.
+
+    ``plots`` False: no PNGs (a sweep point's figures need none, and drawing them took
+    longer than evaluating the run)."""
     slave = _load(run_dir / "telemetry_slave.npz")
     master = _load(run_dir / "telemetry_master.npz")
     node_s = _load_json(run_dir / "node_slave.json")
@@ -345,7 +353,8 @@ def write_report(
         rep["traffic"] = traffic(node_m, node_s, sim_s)
         rep["traffic"]["update_step_max_fraction"] = update_force_step(master)
         try:
-            rep["plots"] = _plots(run_dir, slave, master, ev["contacts"], dt, m2s_s)
+            if plots:
+                rep["plots"] = _plots(run_dir, slave, master, ev["contacts"], dt, m2s_s)
         except Exception as err:
             rep["plots_error"] = str(err)
         rep["n_contact_segments"] = len(

@@ -171,11 +171,13 @@ def run_scenario(
     extra_node_args: dict[str, list[str]] | None = None,
     cancel: Cancel | None = None,
     tls: str | Path | None = None,
+    plots: bool = True,
 ) -> RunOutcome:
     """Run ``scn`` with both nodes as processes; always leaves a complete run folder.
 
     ``cancel`` (set by another thread) stops the run like Ctrl-C, report included.
-    ``tls``: a ``mmt certs`` folder; both nodes then talk mutual TLS with access control."""
+    ``tls``: a ``mmt certs`` folder; both nodes then talk mutual TLS with access control.
+    ``plots`` False: the report draws no PNGs."""
     from mmt.scenarios.report import write_report
 
     rr_cfg = parse_rerun_arg(rerun)  # validates before anything is written
@@ -275,7 +277,7 @@ def run_scenario(
             if not quiet:
                 print(f"rerun: phantom force not logged: {err}", flush=True)
     _merge_recordings(run_dir)
-    report = write_report(run_dir, scn, clock=clock, status=status)
+    report = write_report(run_dir, scn, clock=clock, status=status, plots=plots)
     if not quiet:
         if failure:
             print(f"run FAILED: {failure}", flush=True)

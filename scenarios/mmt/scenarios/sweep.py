@@ -72,7 +72,8 @@ def _stretch_holds(scn: ScenarioConfig, segments: tuple[Any, ...], hold_s: float
 
 
 def plan_points(scn: ScenarioConfig, grid: SweepConfig | None = None) -> list[SweepPoint]:
-    """The grid's points in order script, controller, round trip, seed."""
+    """The grid's points in order script, controller, round trip, seed (a reduced grid:
+    the controllers not listed as full only at their round trips and scripts)."""
     g = grid or scn.sweep or SweepConfig()
     scripts: list[tuple[str | None, tuple[Any, ...]]] = (
         [(s.name, s.segments) for s in g.scripts]
@@ -83,7 +84,9 @@ def plan_points(scn: ScenarioConfig, grid: SweepConfig | None = None) -> list[Sw
     out = []
     for name, segs in scripts:
         for c in g.controller_names():
-            for rtt in g.round_trip_delays_ms:
+            if not g.runs_script(c, name):
+                continue
+            for rtt in g.delays_for(c):
                 op = _stretch_holds(scn, segs, g.hold_s(rtt))
                 base = dataclasses.replace(
                     scn,
@@ -164,16 +167,22 @@ def run_point(
     rerun: list[str] | None = None,
     cancel: Cancel | None = None,
     tls: str | Path | None = None,
+    plots: bool = False,
 ) -> dict[str, Any]:
-    """Run one planned point as a lockstep two-process run in ``run_dir``; its figures."""
+    """Run one planned point as a lockstep two-process run in ``run_dir``; its figures.
+
+    ``rerun`` default ``off`` and no per-run plots: a point's figures come from its
+    telemetry, and a recording plus plots cost more wall time than the evaluation
+    (``mmt sweep --record`` keeps both)."""
     outcome = run_scenario(
         point.scenario,
         run_dir=run_dir,
         clock="lockstep",
-        rerun=rerun or ["save"],
+        rerun=rerun or ["off"],
         quiet=True,
         cancel=cancel,
         tls=tls,
+        plots=plots,
     )
     return point_figures(point, outcome.report, run_dir)
 
@@ -194,10 +203,22 @@ def _run_planned(
     *,
     rerun: list[str] | None,
     tls: str | Path | None,
+    plots: bool = False,
 ) -> dict[str, Any]:
     """One planned point in its run folder (module level: Ray ships it by reference)."""
     point, run_dir = item
-    return run_point(point, run_dir, rerun=rerun, cancel=cancel, tls=tls)
+    return run_point(point, run_dir, rerun=rerun, cancel=cancel, tls=tls, plots=plots)
+
+
+def expected_sim_s(point: SweepPoint) -> float:
+    """The simulated length of a point's run (what its wall time scales with)."""
+    return point.scenario.run_duration_s
+
+
+def longest_first(items: list[tuple[SweepPoint, Path]]) -> list[int]:
+    """Indices of ``items``, longest expected run first (stable among equals): a pool
+    that starts the long points first does not end on one long point running alone."""
+    return sorted(range(len(items)), key=lambda i: -expected_sim_s(items[i][0]))
 
 
 def run_sweep(
@@ -209,8 +230,13 @@ def run_sweep(
     tls: str | Path | None = None,
     backend: Backend | None = None,
     resume: bool = False,
+    plots: bool = False,
 ) -> dict[str, Any]:
     """Run the grid; write sweep.json / sweep.md / plots into ``out_dir``.
+
+    The points are handed to the backend longest first (:func:`longest_first`); the
+    results keep grid order. ``rerun`` (default off) and ``plots`` (default none): each
+    point's Rerun recording and report plots.
 
     ``backend``: where the points run (default the local pool, ``jobs`` at a time; see
     :mod:`mmt.scenarios.sweep_backends`). ``resume``: points whose run folder in
@@ -238,14 +264,18 @@ def run_sweep(
     todo = [(p, out_dir / p.label) for i, p in enumerate(tasks) if i not in done_before]
     t0 = time.monotonic()
     stop = cancel if cancel is not None else Cancel()
-    run_one = functools.partial(_run_planned, rerun=rerun, tls=tls)
+    run_one = functools.partial(_run_planned, rerun=rerun, tls=tls, plots=plots)
     pool = backend or LocalPool()
 
     def progress(done: int, _n: int) -> None:
         _progress(len(done_before) + done, len(tasks), t0)
 
     progress(0, len(todo))
-    ran = pool.run_points(todo, run_one, jobs, progress, cancel=stop)
+    order = longest_first(todo)
+    ran_sorted = pool.run_points([todo[i] for i in order], run_one, jobs, progress, cancel=stop)
+    ran: list[Any] = [None] * len(todo)
+    for k, i in enumerate(order):
+        ran[i] = ran_sorted[k]
     if stop.is_set():
         sys.stdout.write("\n")
     outcomes = iter(ran)
@@ -420,8 +450,12 @@ def _plot(out_dir: Path, cells: list[dict[str, Any]], controllers: list[str]) ->
 
 
 def sweep_from_args(args: argparse.Namespace) -> int:
-    """``mmt sweep SCENARIO [--out DIR] [--jobs N] [--ray [ADDRESS]] [--resume]``."""
+    """``mmt sweep SCENARIO [--out DIR] [--jobs N] [--ray [ADDRESS]] [--resume]
+    [--full-grid] [--record]``."""
     scn = resolve_scenario(args.scenario)
+    if getattr(args, "full_grid", False) and scn.sweep is not None:
+        scn = dataclasses.replace(scn, sweep=scn.sweep.full_grid())
+    record = bool(getattr(args, "record", False))
     if args.jobs < 1:
         raise ConfigError(f"--jobs: must be >= 1, got {args.jobs}")
     resume = bool(getattr(args, "resume", False))
@@ -441,7 +475,14 @@ def sweep_from_args(args: argparse.Namespace) -> int:
     if not (resume and out.is_dir()):  # --resume: the points complete there are kept
         check_out_dir(out)
     res = run_sweep(
-        scn, out, jobs=args.jobs, tls=getattr(args, "tls", None), backend=backend, resume=resume
+        scn,
+        out,
+        jobs=args.jobs,
+        tls=getattr(args, "tls", None),
+        backend=backend,
+        resume=resume,
+        rerun=["save"] if record else None,
+        plots=record,
     )
     print((out / "sweep.md").read_text())
     if res["interrupted"]:

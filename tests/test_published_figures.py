@@ -1,0 +1,126 @@
+"""Every figure of the README's results table, held by a test (issue 15).
+
+The table is printed by ``python -m mmt.scenarios.report_table`` from measured runs
+(medians over seeds); ``docs/results.json`` keeps each figure's per-seed values. Here the
+runs of seed 1 are regenerated (lockstep: the same seed gives the same run) and every
+published figure is asserted within its stated margin (``Figure.margin``,
+``DELAY_FIGURES``; the table's "test margin" column) of the value published for seed 1.
+A figure that drifts by more than its margin fails here until the table is regenerated.
+The README's table must be the one ``docs/results.json`` prints.
+"""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mmt.scenarios.registry import resolve_scenario
+from mmt.scenarios.report_table import (
+    BEGIN,
+    DELAY_FIGURES,
+    END,
+    FIGURES,
+    Figure,
+    delay_figure_values,
+    delay_key,
+    markdown,
+)
+from mmt.scenarios.sweep import plan_points, run_point
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+PUBLISHED: dict[str, Any] = json.loads((ROOT / "docs" / "results.json").read_text())
+SEED = "1"
+#: the delay-sweep points regenerated here (MMT, seed 1): the issue's acceptance ends
+DELAY_POINTS = (("steel_plate", 1000.0), ("silicone_cube", 1000.0), ("steel_plate", 2000.0))
+
+
+def _published(fig: Figure) -> Any:
+    return PUBLISHED["figures"][fig.key]["per_seed"][SEED]
+
+
+def _check(got: Any, want: Any, margin: float | None, what: str) -> None:
+    if margin is None or isinstance(want, (bool, str)) or want is None:
+        assert got == want, f"{what}: measured {got!r}, published {want!r}"
+        return
+    assert got is not None, f"{what}: not measured (published {want})"
+    assert abs(got - want) <= margin, f"{what}: measured {got}, published {want} ± {margin}"
+
+
+@pytest.mark.parametrize(
+    "fig", [f for f in FIGURES if f.source == "paper_session"], ids=lambda f: f.key
+)
+def test_paper_session_figure(paper_session: dict[str, Any], fig: Figure) -> None:
+    _check(fig.get(paper_session), _published(fig), fig.margin, fig.key)
+
+
+@pytest.mark.parametrize(
+    "fig", [f for f in FIGURES if f.source == "estimation_limit"], ids=lambda f: f.key
+)
+def test_estimation_limit_figure(estimation_limit: dict[str, Any], fig: Figure) -> None:
+    _check(fig.get(estimation_limit), _published(fig), fig.margin, fig.key)
+
+
+@pytest.fixture(scope="module")
+def delay_points(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    """The regenerated delay-sweep points (MMT, seed 1), two at a time."""
+    out = tmp_path_factory.mktemp("delay")
+    want = {(sc, rtt) for sc, rtt in DELAY_POINTS}
+    pts = [
+        p
+        for p in plan_points(resolve_scenario("delay_sweep"))
+        if p.controller == "mmt" and p.seed == int(SEED) and (p.script, p.round_trip_ms) in want
+    ]
+    assert len(pts) == len(DELAY_POINTS)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        figs = list(pool.map(lambda p: run_point(p, out / p.label), pts))
+    return {delay_key(p.script or "", p.round_trip_ms): f for p, f in zip(pts, figs, strict=True)}
+
+
+@pytest.mark.parametrize(
+    ("script", "rtt", "figure"),
+    [(sc, rtt, k) for sc, rtt in DELAY_POINTS for k, *_ in DELAY_FIGURES],
+)
+def test_delay_figure(
+    delay_points: dict[str, dict[str, Any]], script: str, rtt: float, figure: str
+) -> None:
+    key = delay_key(script, rtt)
+    margin = {k: m for k, _, _, _, m in DELAY_FIGURES}[figure]
+    got = delay_figure_values(delay_points[key])[figure]
+    want = PUBLISHED["delay"][key][figure]["per_seed"][SEED]
+    _check(got, want, margin, f"{key} {figure}")
+
+
+@pytest.mark.parametrize(("script", "rtt"), DELAY_POINTS)
+def test_delay_point_meets_the_acceptance(
+    delay_points: dict[str, dict[str, Any]], script: str, rtt: float
+) -> None:
+    """Issue 15's acceptance at the regenerated points: stable; force error ≤ 5 % up to
+    1000 ms, ≤ 10 % at 2000 ms; at 2000 ms the settled position error ≤ 0.1 mm."""
+    p = delay_points[delay_key(script, rtt)]
+    assert p["stable"] and p["contact_made"], p
+    assert p["force_error_ss_pct"] <= (5.0 if rtt <= 1000 else 10.0), p
+    if rtt >= 2000:
+        assert p["position_error_settled_mm_median"] <= 0.1, p
+
+
+def test_readme_table_is_the_published_one() -> None:
+    """The README shows what docs/results.json prints (one command made both)."""
+    text = (ROOT / "README.md").read_text()
+    assert BEGIN in text and END in text
+    shown = text.split(BEGIN, 1)[1].split(END, 1)[0].strip()
+    assert shown == markdown(PUBLISHED).strip()
+
+
+def test_every_published_figure_has_seeds_and_a_median() -> None:
+    for fig in FIGURES:
+        st = PUBLISHED["figures"][fig.key]
+        assert st["n"] >= 3, fig.key
+        assert SEED in st["per_seed"], fig.key
+        if fig.margin is not None:
+            assert st["min"] <= st["median"] <= st["max"], fig.key
