@@ -57,8 +57,9 @@ def test_lossy_link_runs_stable(matrix: dict[str, fm.Figures], name: str) -> Non
 def test_cut_detect_fade_hold_resume(matrix: dict[str, fm.Figures], name: str) -> None:
     f = matrix[name]
     assert f.ok and f.stable, f
-    if name == "cut_both":  # (20 ms on steel oscillates by the report's measure even uncut)
-        assert f.report_stable is not False, f
+    # the report's oscillation verdict too (it once called 20 ms on steel oscillating even
+    # uncut; measured now: hold ripple 2.08 N cut, 2.41 N uncut, under the 4 N threshold)
+    assert f.report_stable is not False, f
     assert f.detect_ms <= fm.DETECT_LIMIT_MS, f
     assert f.jnd_ratio <= 1.0, f  # no fade step above the JND
     assert f.step_pct <= 10.0, f
