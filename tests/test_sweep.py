@@ -221,3 +221,20 @@ def test_reduced_grid_is_checked() -> None:
     )  # fmt: skip
     assert g.delays_for("mmt") == (0.0, 100.0) and g.delays_for("tdpa") == (100.0,)
     assert g.full_grid().delays_for("tdpa") == (0.0, 100.0)
+
+
+def test_traffic_counts_come_from_the_ticks() -> None:
+    """msgs/s: what the sender's ticks emitted (deterministic in lockstep); the link's
+    end-of-run counter beside it; estimates: the slave's per-tick count."""
+    from mmt.scenarios.report import traffic
+
+    node_m = {"outbound": {"sent": 4900}, "link_stats": {"msgs_tx": 4880, "msg_bytes_tx": 1000}}
+    node_s = {
+        "outbound": {"sent": 4900},
+        "link_stats": {"msgs_tx": 4894, "msg_bytes_tx": 2000},
+        "extra": {"estimates_sent": 490},
+    }
+    t = traffic(node_m, node_s, 4.9)
+    assert t["m2s"]["msgs"] == 4900 and t["m2s"]["msgs_per_s"] == pytest.approx(1000.0)
+    assert t["m2s"]["link_msgs_per_s"] == pytest.approx(4880 / 4.9)
+    assert t["s2m"]["estimates_per_s"] == pytest.approx(100.0)

@@ -62,19 +62,28 @@ def hold_mask(scn: ScenarioConfig, master: dict[str, NDArray[Any]]) -> NDArray[n
 
 
 def traffic(node_m: dict[str, Any], node_s: dict[str, Any], sim_s: float) -> dict[str, Any]:
-    """Messages/s and bytes/s per direction, from each sender's link counters over the
-    simulated time. ``bytes_per_s``: the encoded messages (what one frame per message
-    carries; lockstep batches ticks into frames, so the frame bytes, ``frame_bytes_per_s``,
-    depend on the clock). s2m ``estimates``: the parameter-carrying replies the slave sent
-    (the perceptual deadband's output; the rest are heartbeats)."""
+    """Messages/s and bytes/s per direction over the simulated time.
+
+    ``msgs`` / ``msgs_per_s``: the messages the sender's ticks emitted into the link
+    (``outbound.sent``, counted per tick: the same for the same seed in lockstep at every
+    delay). ``link_msgs_per_s``, ``bytes_per_s`` and ``frame_bytes_per_s`` are the link
+    layer's end-of-run counters: what had left the delay line when the node stopped, so
+    above 0 ms they depend on how the run's last round trip met the shutdown (not
+    deterministic). ``bytes_per_s``: the encoded messages (one frame per message);
+    lockstep batches ticks into frames, so the frame bytes depend on the clock. s2m
+    ``estimates``: the parameter-carrying replies the slave's ticks sent (the perceptual
+    deadband's output, counted per tick; the rest are heartbeats)."""
     out: dict[str, Any] = {}
     for d, node in (("m2s", node_m), ("s2m", node_s)):
         ls = node.get("link_stats") or {}
-        msgs, mb, fb = ls.get("msgs_tx"), ls.get("msg_bytes_tx"), ls.get("bytes_tx")
+        link_msgs, mb, fb = ls.get("msgs_tx"), ls.get("msg_bytes_tx"), ls.get("bytes_tx")
+        sent = (node.get("outbound") or {}).get("sent")
+        msgs = sent if sent is not None else link_msgs
         per_s = lambda x: x / sim_s if x is not None and sim_s > 0 else None  # noqa: E731
         out[d] = {
             "msgs": msgs,
             "msgs_per_s": per_s(msgs),
+            "link_msgs_per_s": per_s(link_msgs),
             "bytes_per_s": per_s(mb),
             "frame_bytes_per_s": per_s(fb),
         }

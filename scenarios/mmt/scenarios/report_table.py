@@ -206,7 +206,12 @@ def measure(
         from mmt.scenarios.sweep import run_sweep
 
         sweep_dir = out_dir / "delay_sweep"
-        run_sweep(resolve_scenario("delay_sweep"), sweep_dir, jobs=jobs)
+        scn = resolve_scenario("delay_sweep")
+        assert scn.sweep is not None
+        # the table shows MMT's points: the default grid's MMT part (every object, every
+        # round trip, every seed) is run, the other controllers are not
+        mmt_only = dataclasses.replace(scn.sweep, controllers=("mmt",))
+        run_sweep(dataclasses.replace(scn, sweep=mmt_only), sweep_dir, jobs=jobs)
     sweep = json.loads((sweep_dir / "sweep.json").read_text())
     delay: dict[str, dict[str, Any]] = {}
     for p in sweep["points"]:
