@@ -58,7 +58,8 @@ def test_cut_detect_fade_hold_resume(matrix: dict[str, fm.Figures], name: str) -
     f = matrix[name]
     assert f.ok and f.stable, f
     # the report's oscillation verdict too (it once called 20 ms on steel oscillating even
-    # uncut; measured now: hold ripple 2.08 N cut, 2.41 N uncut, under the 4 N threshold)
+    # uncut; measured now, 1-200 Hz ripple of the hold: 1.99 N at 0 ms, 2.41 N at 20 ms
+    # uncut, 2.08 N cut, against the 4 N threshold: the hand's tremor, no oscillation)
     assert f.report_stable is not False, f
     assert f.detect_ms <= fm.DETECT_LIMIT_MS, f
     assert f.jnd_ratio <= 1.0, f  # no fade step above the JND
