@@ -238,3 +238,24 @@ def test_traffic_counts_come_from_the_ticks() -> None:
     assert t["m2s"]["msgs"] == 4900 and t["m2s"]["msgs_per_s"] == pytest.approx(1000.0)
     assert t["m2s"]["link_msgs_per_s"] == pytest.approx(4880 / 4.9)
     assert t["s2m"]["estimates_per_s"] == pytest.approx(100.0)
+
+
+def test_reduced_grid_limits_name_only_what_ran() -> None:
+    """A controller that did not run a script has no stability limit there (not ``inf``);
+    one that ran fewer round trips says which."""
+    from mmt.scenarios.config import SweepConfig
+    from mmt.scenarios.sweep import _markdown, summarise_sweep
+
+    def pt(ctl: str, script: str, rtt: float) -> dict[str, Any]:
+        return {
+            "script": script, "controller": ctl, "round_trip_ms": rtt, "seed": 1,
+            "stable": True, "contact_made": True, "outcome": "completed", "models": ["kv"],
+        }  # fmt: skip
+
+    pts = [pt("mmt", s, r) for s in ("a", "b") for r in (0.0, 100.0)] + [pt("tdpa", "a", 0.0)]
+    grid = SweepConfig(round_trip_delays_ms=(0.0, 100.0), controllers=("mmt", "tdpa"))
+    res = summarise_sweep("x", pts, grid)
+    lim = res["stability_limit_round_trip_ms"]
+    assert lim["a"] == {"mmt": "inf", "tdpa": "inf"} and lim["b"] == {"mmt": "inf"}
+    md = _markdown({**res, "wall_s": 1.0})
+    assert "- a / tdpa: inf ms (ran at 0 ms only)" in md and "b / tdpa" not in md

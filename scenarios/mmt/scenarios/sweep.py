@@ -321,9 +321,10 @@ def summarise_sweep(
     for sc in scripts:
         per: dict[str, Any] = {}
         for c in grid.controller_names():
-            v = stability_limit_ms(
-                [x for x in cells if (x["script"] or "") == sc and x["controller"] == c]
-            )
+            mine = [x for x in cells if (x["script"] or "") == sc and x["controller"] == c]
+            if not mine:  # a reduced grid: this controller did not run this script
+                continue
+            v = stability_limit_ms(mine)
             per[c] = None if v is None else ("inf" if math.isinf(v) else v)
         limits[sc] = per
     flat = not grid.scripts  # the scenario's own script: {controller: limit}
@@ -392,8 +393,14 @@ def _markdown(res: dict[str, Any]) -> str:
     for sc, per in groups:
         for c, v in per.items():
             where = f"{sc} / " if sc else ""
+            ran = sorted(
+                {x["round_trip_ms"] for x in res["cells"]
+                 if (x["script"] or "") == sc and x["controller"] == c}
+            )  # fmt: skip
+            every = sorted({x["round_trip_ms"] for x in res["cells"]})
+            only = "" if ran == every else f" (ran at {', '.join(f'{r:g}' for r in ran)} ms only)"
             lines.append(
-                f"- {where}{c}: {v if v is not None else 'unstable at the smallest delay'} ms"
+                f"- {where}{c}: {v if v is not None else 'unstable at the smallest delay'} ms{only}"
             )
     lines += ["", f"Wall time: {res['wall_s']:.1f} s for {len(res['points'])} runs", ""]
     if res.get("interrupted"):
