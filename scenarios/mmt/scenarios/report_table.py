@@ -138,6 +138,7 @@ FIGURES: tuple[Figure, ...] = (
 #: MMT under delay (from the delay sweep's points): (point figure, label, unit, nd, margin)
 DELAY_FIGURES: tuple[tuple[str, str, str, int, float], ...] = (
     ("force_error_ss_pct", "force error ss", "%", 2, 0.5),
+    ("nrmse_pct", "NRMSE vs measured (residual)", "%", 2, 0.1),
     ("position_error_settled_mm_median", "position error settled", "mm", 4, 0.005),
     ("nrmse_truth_pct", "NRMSE vs truth", "%", 2, 0.1),
     ("convergence_truth_s", "convergence vs truth", "s", 2, 0.1),
@@ -165,9 +166,17 @@ def delay_key(script: str, round_trip_ms: float) -> str:
     return f"{script}@{round(round_trip_ms)}ms"
 
 
-def run_report(source: str, seed: int, out: Path) -> Report:
-    """One lockstep run of ``source`` at ``seed`` in ``out`` (no recording, no plots)."""
+def run_report(source: str, seed: int, out: Path, resume: bool = False) -> Report:
+    """One lockstep run of ``source`` at ``seed`` in ``out`` (no recording, no plots);
+    ``resume``: a completed run of the same scenario already in ``out`` is read, not rerun."""
     scn = resolve_scenario(source).with_overrides(seed=seed)
+    if resume:
+        from mmt.core.configio import to_dict
+        from mmt.scenarios.sweep_backends import completed_report
+
+        done = completed_report(out, to_dict(scn))
+        if done is not None:
+            return done
     outcome = run_scenario(scn, run_dir=out, clock="lockstep", rerun=["off"], quiet=True,
                            plots=False)  # fmt: skip
     if not outcome.ok:
@@ -187,7 +196,7 @@ def _stats(per_seed: dict[str, Any]) -> dict[str, Any]:
 
 def measure(
     out_dir: Path, seeds: tuple[int, ...] = DEFAULT_SEEDS, sweep_dir: Path | None = None,
-    jobs: int = 2,
+    jobs: int = 2, resume: bool = False,
 ) -> dict[str, Any]:  # fmt: skip
     """Run the sources over ``seeds`` (and the delay sweep unless ``sweep_dir`` holds one);
     the published figures with their per-seed values."""
@@ -195,7 +204,9 @@ def measure(
     jobs_list = [(s, seed) for s in sources for seed in seeds]
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         reps = list(
-            pool.map(lambda j: run_report(j[0], j[1], out_dir / f"{j[0]}_s{j[1]}"), jobs_list)
+            pool.map(
+                lambda j: run_report(j[0], j[1], out_dir / f"{j[0]}_s{j[1]}", resume), jobs_list
+            )
         )
     per: dict[str, dict[str, Any]] = {}
     for (source, seed), rep in zip(jobs_list, reps, strict=True):
@@ -321,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         help="a finished delay_sweep folder (its sweep.json) instead of running it",
     )
     ap.add_argument("--out", type=Path, default=None, metavar="DIR", help="run folders")
+    ap.add_argument("--resume", action="store_true", help="reuse the completed runs in --out DIR")
     ap.add_argument("--json", type=Path, default=None, metavar="FILE")
     ap.add_argument("--readme", type=Path, default=None, metavar="FILE")
     ap.add_argument("--jobs", type=int, default=2)
@@ -330,7 +342,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--sweep: no sweep.json in {args.sweep}")
         with tempfile.TemporaryDirectory() as tmp:
             out = args.out or Path(tmp)
-            res = measure(out, tuple(args.seeds), args.sweep, jobs=args.jobs)
+            if args.resume and args.out is None:
+                raise ConfigError("--resume: needs --out DIR, the folder of the runs")
+            res = measure(out, tuple(args.seeds), args.sweep, jobs=args.jobs, resume=args.resume)
         table = markdown(res)
         if args.json:
             args.json.write_text(json.dumps(res, indent=2) + "\n")
