@@ -33,7 +33,7 @@ def sweep(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     # 3 seeds, is benchmarks/bench_sweep.py): the cube, both original schemes, the issue-6
     # delays, one seed
     grid = dataclasses.replace(
-        scn.sweep,
+        scn.sweep.full_grid(),  # both controllers at every round trip of the slice
         scripts=tuple(s for s in scn.sweep.scripts if s.name == "silicone_cube"),
         controllers=("mmt", "admittance_ff"),
         round_trip_delays_ms=(0.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0),
@@ -212,9 +212,9 @@ def test_reduced_grid_is_checked() -> None:
     from mmt.scenarios.config import SweepConfig
 
     with pytest.raises(ConfigError, match="reduced_round_trip_delays_ms"):
-        SweepConfig(round_trip_delays_ms=(0.0, 100.0), reduced_round_trip_delays_ms=(50.0,))
-    with pytest.raises(ConfigError, match="reduced_scripts"):
-        SweepConfig(reduced_scripts=("nowhere",))
+        SweepConfig(round_trip_delays_ms=(0.0, 100.0), reduced_round_trip_delays_ms=(-5.0,))
+    with pytest.raises(ConfigError, match="controller"):
+        SweepConfig(full_controllers=("nope",))  # type: ignore[arg-type]
     g = SweepConfig(
         round_trip_delays_ms=(0.0, 100.0), full_controllers=("mmt",),
         reduced_round_trip_delays_ms=(100.0,),

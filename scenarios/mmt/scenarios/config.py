@@ -124,13 +124,9 @@ class SweepConfig:
         for c in self.full_controllers:
             schemes.get(c)
         for d in self.reduced_round_trip_delays_ms:
-            if d not in self.round_trip_delays_ms:
-                raise ConfigError(
-                    f"reduced_round_trip_delays_ms: {d!r} is not in round_trip_delays_ms"
-                )
-        for name in self.reduced_scripts:
-            if name not in names:
-                raise ConfigError(f"reduced_scripts: {name!r} is not a script of the grid")
+            if not (math.isfinite(d) and d >= 0):
+                raise ConfigError(f"reduced_round_trip_delays_ms: must be >= 0, got {d!r}")
+        # reduced_scripts may name scripts a sliced grid no longer has (they just do not run)
 
     def is_full(self, controller: str) -> bool:
         """Whether ``controller`` runs the whole grid (no reduction, or listed as full)."""
