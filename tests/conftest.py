@@ -4,35 +4,42 @@ runs more than one test module reads (session fixtures)."""
 from __future__ import annotations
 
 import os
-from pathlib import Path
-from typing import Any
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
 
 import pytest
+
+if TYPE_CHECKING:
+    from tests._runs import LockstepRuns
 
 os.environ.setdefault("RERUN_ANALYTICS", "false")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-def _lockstep_report(name: str, out: Path, seed: int | None = None) -> dict[str, Any]:
-    from mmt.scenarios.registry import resolve_scenario
-    from mmt.scenarios.runner import run_scenario
+@pytest.fixture(scope="session")
+def lockstep_runs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LockstepRuns]:
+    """Every fixed-seed lockstep run the session reads, each run once (tests/_runs.py)."""
+    from tests._runs import LockstepRuns  # after the environment above is set
 
-    scn = resolve_scenario(name)
-    if seed is not None:
-        scn = scn.with_overrides(seed=seed)
-    outcome = run_scenario(scn, run_dir=out, clock="lockstep", rerun=["off"], quiet=True)
-    assert outcome.ok, f"{outcome.failure}: see {out}"
+    runs = LockstepRuns(tmp_path_factory.mktemp("lockstep_runs"))
+    yield runs
+    runs.close()
+
+
+def _report(runs: LockstepRuns, name: str, seed: int | None = None) -> dict[str, Any]:
+    outcome = runs.get(name, seed=seed)
+    assert outcome.ok, f"{outcome.failure}: see {outcome.run_dir}"
     return outcome.report
 
 
 @pytest.fixture(scope="session")
-def paper_session(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """The paper session at its default seed (1), lockstep (test_scenarios.py and
-    test_published_figures.py read the same run)."""
-    return _lockstep_report("paper_session", tmp_path_factory.mktemp("paper") / "run")
+def paper_session(lockstep_runs: LockstepRuns) -> dict[str, Any]:
+    """The paper session at its default seed (1), lockstep (test_scenarios.py,
+    test_published_figures.py, the digests and the phantom acceptance read the same run)."""
+    return _report(lockstep_runs, "paper_session")
 
 
 @pytest.fixture(scope="session")
-def estimation_limit(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def estimation_limit(lockstep_runs: LockstepRuns) -> dict[str, Any]:
     """``estimation_limit`` at seed 1 (the first published seed), lockstep."""
-    return _lockstep_report("estimation_limit", tmp_path_factory.mktemp("limit") / "run", 1)
+    return _report(lockstep_runs, "estimation_limit", 1)

@@ -9,6 +9,7 @@ master above the JND at an update's arrival, heartbeats keep the link up.
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,7 @@ from mmt.core.models import MODEL_KV
 from mmt.core.perception import JND_FRACTION
 from mmt.scenarios.registry import resolve_scenario
 from mmt.scenarios.runner import run_scenario
+from tests._runs import LockstepRuns
 
 
 def _est(k_N_per_m: float, pen_m: float, contact: bool = True, origin: float = 0.2) -> Any:
@@ -66,13 +68,18 @@ def test_keepalive_and_off() -> None:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+def runs(
+    tmp_path_factory: pytest.TempPathFactory, lockstep_runs: LockstepRuns
+) -> dict[str, dict[str, Any]]:
     base = resolve_scenario("paper_session")
     out = {}
-    for name, jnd in (("off", 0.0), ("on", JND_FRACTION)):
-        scn = dataclasses.replace(base, deadband=DeadbandConfig(jnd_fraction=jnd))
-        d = Path(tmp_path_factory.mktemp(f"db_{name}"))
-        out[name] = run_scenario(scn, run_dir=d, clock="lockstep", rerun=["off"], quiet=True).report
+    assert base.deadband == DeadbandConfig(jnd_fraction=0.0)  # off by default
+    scn = dataclasses.replace(base, deadband=DeadbandConfig(jnd_fraction=JND_FRACTION))
+    d = Path(tmp_path_factory.mktemp("db_on"))
+    with ThreadPoolExecutor(1) as ex:  # beside the reference run: two pairs on two cores
+        on = ex.submit(run_scenario, scn, run_dir=d, clock="lockstep", rerun=["off"], quiet=True)
+        out["off"] = lockstep_runs.get("paper_session").report  # the session's (tests/_runs.py)
+        out["on"] = on.result().report
     return out
 
 

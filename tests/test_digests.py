@@ -15,13 +15,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mmt.scenarios.registry import resolve_scenario
-from mmt.scenarios.runner import run_scenario
+from tests._runs import LockstepRuns
 
 pytestmark = pytest.mark.slow
 
@@ -51,20 +51,27 @@ def column_digests(path: Path) -> dict[str, str]:
     return out
 
 
-def run_digests(case: str, scenario: str, controller: str | None, out: Path) -> dict[str, object]:
-    scn = resolve_scenario(scenario)
-    if controller is not None:
-        scn = scn.with_overrides(controller=controller)
-    outcome = run_scenario(scn, run_dir=out, clock="lockstep", rerun=["off"], quiet=True)
-    assert outcome.ok, f"{case}: {outcome.failure}: see {out}"
+@pytest.fixture(scope="module", autouse=True)
+def _runs_two_at_a_time(lockstep_runs: LockstepRuns) -> Iterator[None]:
+    lockstep_runs.prefetch([LockstepRuns.key(s, c) for _, s, c in CASES])
+    yield
+    lockstep_runs.drain()
+
+
+def run_digests(
+    case: str, scenario: str, controller: str | None, runs: LockstepRuns
+) -> dict[str, object]:
+    outcome = runs.get(scenario, controller)  # the session's one run of it (tests/_runs.py)
+    assert outcome.ok, f"{case}: {outcome.failure}: see {outcome.run_dir}"
+    out = outcome.run_dir
     return {role: column_digests(out / f"telemetry_{role}.npz") for role in ("master", "slave")}
 
 
 @pytest.mark.parametrize(("case", "scenario", "controller"), CASES, ids=[c[0] for c in CASES])
 def test_telemetry_digest_unchanged(
-    case: str, scenario: str, controller: str | None, tmp_path: Path
+    case: str, scenario: str, controller: str | None, lockstep_runs: LockstepRuns
 ) -> None:
-    got = run_digests(case, scenario, controller, tmp_path / "run")
+    got = run_digests(case, scenario, controller, lockstep_runs)
     if os.environ.get("MMT_UPDATE_DIGESTS") == "1":
         stored = json.loads(DIGESTS.read_text()) if DIGESTS.exists() else {}
         stored[case] = got

@@ -9,6 +9,7 @@ delay-sweep acceptance live next to their runs (tests/test_faults.py, tests/test
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,7 @@ import pytest
 from mmt.scenarios.registry import registered, resolve_scenario
 from mmt.scenarios.runner import run_scenario
 from tests._phantom_ref import ISSUE13_PENDING, acceptance_failures
+from tests._runs import LockstepRuns
 
 pytestmark = pytest.mark.slow
 
@@ -30,6 +32,15 @@ NO_CONTACT = {"free_space_fast"}
 REALTIME_INTERMITTENT = pytest.mark.xfail(
     strict=False, reason="issue 13: realtime phantom measured 3.8 N once under load (open)"
 )
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _runs_two_at_a_time(lockstep_runs: LockstepRuns) -> Iterator[None]:
+    """The lockstep runs two at a time; all done before the realtime cases start."""
+    lockstep_runs.prefetch([LockstepRuns.key(n) for n in registered()])
+    yield
+    lockstep_runs.drain()
+
 
 CASES = [(name, "lockstep") for name in registered()] + [
     ("steel_plate", "realtime"),
@@ -53,10 +64,15 @@ CASES = [(name, "lockstep") for name in registered()] + [
     ],
     ids=[f"{n}-{c}" for n, c in CASES],
 )
-def test_no_phantom_and_prompt_detection(name: str, clock: str, tmp_path: Path) -> None:
-    out = run_scenario(
-        resolve_scenario(name), run_dir=tmp_path / "run", clock=clock, rerun=["off"], quiet=True
-    )
+def test_no_phantom_and_prompt_detection(
+    name: str, clock: str, tmp_path: Path, lockstep_runs: LockstepRuns
+) -> None:
+    if clock == "lockstep":
+        out = lockstep_runs.get(name)  # the session's one run of it (tests/_runs.py)
+    else:
+        out = run_scenario(
+            resolve_scenario(name), run_dir=tmp_path / "run", clock=clock, rerun=["off"], quiet=True
+        )
     assert out.ok, out.failure
     ph = out.report["phantom"]
     assert ph is not None and ph["free_master_ticks"] > 0  # free space was judged

@@ -17,6 +17,7 @@ import pytest
 from mmt.scenarios.config import ScenarioConfig
 from mmt.scenarios.registry import registered, resolve_scenario
 from mmt.scenarios.runner import RunOutcome, run_scenario
+from tests._runs import LockstepRuns
 
 pytestmark = pytest.mark.slow
 
@@ -24,6 +25,11 @@ pytestmark = pytest.mark.slow
 def _run(scn: ScenarioConfig, out: Path, **kw: Any) -> RunOutcome:
     outcome = run_scenario(scn, run_dir=out, clock="lockstep", rerun=["off"], quiet=True, **kw)
     assert outcome.ok, f"{outcome.failure}: see {out}"
+    return outcome
+
+
+def _ok(outcome: RunOutcome) -> RunOutcome:
+    assert outcome.ok, f"{outcome.failure}: see {outcome.run_dir}"
     return outcome
 
 
@@ -97,13 +103,12 @@ def test_paper_session_run_folder_is_complete(paper_session: dict[str, Any]) -> 
     json.dumps(paper_session, allow_nan=False)  # valid JSON: no NaN or inf anywhere
 
 
-def test_controller_comparison_shows_what_the_paper_found(tmp_path: Path) -> None:
+def test_controller_comparison_shows_what_the_paper_found(lockstep_runs: LockstepRuns) -> None:
     """MMT stable on both objects; the force-exchange baseline at the paper's gains stable
     on silicone and not on the steel plate."""
-    scn = resolve_scenario("controller_comparison")
     holds: dict[str, dict[str, bool]] = {}
     for controller in ("mmt", "admittance_ff"):
-        rep = _run(scn.with_overrides(controller=controller), tmp_path / controller).report
+        rep = _ok(lockstep_runs.get("controller_comparison", controller)).report
         by_object: dict[str, bool] = {}
         for h in rep["holds"]:
             name = h["object"] or "none"
@@ -126,8 +131,8 @@ def test_estimation_limit_identifies_the_series_stiffness(estimation_limit: dict
     assert wall["estimate"]["K"] < 0.5 * k_o
 
 
-def test_mismatch_law_stays_finite_and_reports_its_error(tmp_path: Path) -> None:
-    rep = _run(resolve_scenario("mismatch"), tmp_path / "run").report
+def test_mismatch_law_stays_finite_and_reports_its_error(lockstep_runs: LockstepRuns) -> None:
+    rep = _ok(lockstep_runs.get("mismatch")).report
     foam = _contact(rep, "foam_block")
     assert foam["nrmse_pct"] is not None and np.isfinite(foam["nrmse_pct"])
     assert all(np.isfinite(v) for v in foam["estimate"].values())
