@@ -8,7 +8,6 @@ import json
 import os
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +68,29 @@ def _mmt(args: list[str], cwd: Path, timeout_s: float = 120) -> subprocess.Compl
     )
 
 
+def _forked(
+    jobs: dict[str, list[str]], cwd: Path, timeout_s: float = 600
+) -> dict[str, subprocess.CompletedProcess[str]]:
+    """Each command line in a child forked from one process that imported the CLI once
+    (tests/_cli_forker.py: ``mmt.cli.main(argv)`` as the console script runs it)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), RERUN_ANALYTICS="false", MMT_FORK_JOBS="4")
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "tests" / "_cli_forker.py")],
+        input=json.dumps([[k, a, str(cwd)] for k, a in jobs.items()]),
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=str(cwd),
+        timeout=timeout_s,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    raw = json.loads(proc.stdout)
+    return {
+        k: subprocess.CompletedProcess(jobs[k], rc if rc != "timeout" else -9, o, e)
+        for k, (rc, o, e) in raw.items()
+    }
+
+
 def _check(r: subprocess.CompletedProcess[str], words: list[str]) -> None:
     err = r.stderr.strip()
     assert r.returncode == 2, (r.returncode, r.stdout[-500:], err[-2000:])
@@ -92,9 +114,8 @@ def bad_file_results(
         p.write_text(BASE.format(top=top, tail=tail))
         jobs[(name, "run")] = ["run", str(p), "--rerun", "off", "--out", str(d / f"out_{name}")]
         jobs[(name, "slave")] = ["slave", "--scenario", str(p), "--run-dir", str(d / f"s_{name}")]
-    with ThreadPoolExecutor(2) as ex:
-        futs = {k: ex.submit(_mmt, a, d) for k, a in jobs.items()}
-        return {k: (f.result(), d) for k, f in futs.items()}
+    done = _forked({f"{name}:{how}": a for (name, how), a in jobs.items()}, d)
+    return {k: (done[f"{k[0]}:{k[1]}"], d) for k in jobs}
 
 
 @pytest.mark.parametrize("name,top,tail,words", BAD_FILES, ids=[c[0] for c in BAD_FILES])
@@ -113,17 +134,30 @@ def test_bad_scenario_file_refused(
     assert not (d / f"s_{name}").exists()
 
 
+@pytest.fixture(scope="module")
+def bad_arg_results(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> dict[str, tuple[subprocess.CompletedProcess[str], Path]]:
+    """Every bad value through ``mmt run steel_plate ... --out DIR`` (forked, one import)."""
+    d = tmp_path_factory.mktemp("badargs")
+    jobs = {name: ["run", "steel_plate", *a, "--out", str(d / name)] for name, a, _ in BAD_ARGS}
+    return {k: (r, d / k) for k, r in _forked(jobs, d).items()}
+
+
 @pytest.mark.parametrize("name,args,words", BAD_ARGS, ids=[c[0] for c in BAD_ARGS])
 def test_bad_cli_value_refused(
-    tmp_path: Path, name: str, args: list[str], words: list[str]
+    bad_arg_results: dict[str, tuple[subprocess.CompletedProcess[str], Path]],
+    name: str,
+    args: list[str],
+    words: list[str],
 ) -> None:
-    out = tmp_path / "out"
-    r = _mmt(["run", "steel_plate", *args, "--out", str(out)], tmp_path)
+    r, out = bad_arg_results[name]
     _check(r, words)
     assert not out.exists(), "a refused run must not leave a run folder"
 
 
 def test_bad_node_cli_values(tmp_path: Path) -> None:
+    """Real ``python -m mmt.cli`` processes (the other cases fork from one import)."""
     for args, words in (
         (["slave", "--peer-timeout", "0"], ["--peer-timeout"]),
         (["master", "--delay-ms=-1,2"], ["--delay-ms"]),
@@ -257,25 +291,11 @@ def matrix_results(
             argv += ["--peer-timeout", "5"]  # a case that is not refused ends, not hangs
         jobs[name] = argv
     # one process imports the CLI once and forks a child per command line (each bounded)
-    env = dict(os.environ, PYTHONPATH=str(ROOT), RERUN_ANALYTICS="false", MMT_FORK_JOBS="4")
     try:
-        proc = subprocess.run(
-            [sys.executable, str(ROOT / "tests" / "_cli_forker.py")],
-            input=json.dumps([[k, a, str(d)] for k, a in jobs.items()]),
-            capture_output=True,
-            text=True,
-            env=env,
-            cwd=str(d),
-            timeout=600,
-        )
+        forked = _forked(jobs, d)
     finally:
         busy.close()
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    raw = json.loads(proc.stdout)
-    out = {
-        k: (subprocess.CompletedProcess(jobs[k], rc if rc != "timeout" else -9, o, e), subs)
-        for k, (rc, o, e) in raw.items()
-    }
+    out = {k: (r, subs) for k, r in forked.items()}
     out["__dir__"] = (subprocess.CompletedProcess([], 0), {"dir": str(d)})
     return out
 
