@@ -24,6 +24,7 @@ import pytest
 from mmt.scenarios.doctor import node_work
 from mmt.scenarios.registry import resolve_scenario
 from mmt.scenarios.runner import run_scenario
+from tests._runs import LockstepRuns
 
 pytestmark = pytest.mark.slow
 
@@ -32,17 +33,20 @@ REL_TOL = 0.20
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def runs(tmp_path_factory: pytest.TempPathFactory, lockstep_runs: LockstepRuns) -> dict[str, Any]:
     work, names, _ = node_work(SCENARIO)
     per_tick = np.array([work(k) for k in range(1500)])[300:]  # the approach, warmed up
     standalone_us = {n: float(np.median(per_tick[:, j]) * 1e6) for j, n in enumerate(names)}
     scn = resolve_scenario(SCENARIO)
     d = tmp_path_factory.mktemp("rt_session")
     out: dict[str, Any] = {"standalone_us": standalone_us}
-    for clock in ("realtime", "lockstep"):
-        r = run_scenario(scn, run_dir=d / clock, clock=clock, rerun=["off"], quiet=True)
-        assert r.ok, (clock, r.failure)
-        out[clock] = r.report
+    lockstep_runs.drain()  # nothing else runs beside the realtime run
+    r = run_scenario(scn, run_dir=d / "realtime", clock="realtime", rerun=["off"], quiet=True)
+    assert r.ok, ("realtime", r.failure)
+    out["realtime"] = r.report
+    r = lockstep_runs.get(SCENARIO)  # the session's lockstep run of the same seed
+    assert r.ok, ("lockstep", r.failure)
+    out["lockstep"] = r.report
     return out
 
 
