@@ -63,6 +63,20 @@ f_s = 0) is always applied; one that would deliver energy is scaled to the remai
 margin ``E_in,m − E_out,s − (−f_s Δx_ref')``. Passivity is kept by construction; drift
 returns to 0 whenever the slave is free or energy is available (Artigas 2010; Coelho 2019).
 
+**Energy bound** (Ryu & Preusche's energy bounding, applied to the observers). Each
+observer may hold at most E_max per axis (``observer_cap_J`` at the slave,
+``master_observer_cap_J`` at the master); what exceeds it is taken out of the observer::
+
+    C(k) = C(k−1) + max(E_obs(k) − C(k−1) − E_max, 0),  E_obs' = E_obs − C ≤ E_max   (T9)
+
+so energy banked in free space (e.g. the master moving against wrist-sensor artefacts
+while the slave arm saturates, f_true = 0) cannot be spent later as a press. At the
+master C is dissipated (added to the PC's energy). At the slave it is *reflected*: sent
+back to the master with the slave's input energy, ``E_in,s' = E_in,s + C_s`` (T10), so
+the master can render force on its outward strokes with energy the slave could not use
+(the channel total is unchanged, so passivity holds); ``reflect_surplus=False``
+dissipates it instead.
+
 ``passivity_control=False`` switches both PCs off (observers still run): the slave command
 is then the received master position, the master renders the received force, i.e. the plain
 P-F architecture over the delay.
@@ -88,6 +102,7 @@ __all__ = [
 Vec3 = tuple[float, float, float]
 
 _INF = float("inf")
+_ZERO = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -97,15 +112,24 @@ class TdpaConfig:
     - ``passivity_control``: master variable damper (T5)-(T6) and slave position
       modulation (T7); observers always run.
     - ``drift_gain_per_s`` k_c and ``drift_max_speed_m_per_s`` v_c of (T8).
+
+    - ``observer_cap_J`` E_max of (T9): the energy an observer may hold per axis.
+    - ``reflect_surplus``: the slave returns its surplus above E_max to the master (T10)
+      instead of dissipating it.
     """
 
     passivity_control: bool = True
     drift_gain_per_s: float = 5.0
     drift_max_speed_m_per_s: float = 0.05
+    observer_cap_J: float = 0.005
+    master_observer_cap_J: float = 0.01
+    reflect_surplus: bool = True
 
     def __post_init__(self) -> None:
         require_nonnegative("drift_gain_per_s", self.drift_gain_per_s)
         require_positive("drift_max_speed_m_per_s", self.drift_max_speed_m_per_s)
+        require_positive("observer_cap_J", self.observer_cap_J)
+        require_positive("master_observer_cap_J", self.master_observer_cap_J)
 
 
 class TdpaMasterOut(NamedTuple):
@@ -133,6 +157,7 @@ class TdpaMaster:
         self._e_in = [0.0, 0.0, 0.0]
         self._e_out = [0.0, 0.0, 0.0]
         self._e_pc = [0.0, 0.0, 0.0]
+        self._e_cut = [0.0, 0.0, 0.0]  # energy above E_max dissipated (T9)
 
     def receive(self, tick: int, f_env_N: VecLike, energy_in_J: VecLike) -> bool:
         """Latch the slave's message of ``tick``: its measured force and E_in,s."""
@@ -155,15 +180,22 @@ class TdpaMaster:
         """One tick with the master's current velocity (before applying the force)."""
         dt = self.dt_s
         pc = self.config.passivity_control
+        cap = self.config.master_observer_cap_J
         e_in, e_out, e_rem, e_pc = self._e_in, self._e_out, self._e_in_remote, self._e_pc
+        cut = self._e_cut
         f = [0.0, 0.0, 0.0]
         alpha = [0.0, 0.0, 0.0]
         for i in range(3):
             v = float(v_W_master_m_per_s[i])
             fi = self._f_rx[i]
+            if pc:
+                over = e_rem[i] - e_out[i] - cut[i] - cap
+                if over > 0.0:  # eq. (T9): hold at most E_max, dissipate the rest
+                    cut[i] += over
+                    e_pc[i] += over
             de = fi * v * dt  # P_m dt
             if de > 0.0:
-                excess = e_out[i] + de - e_rem[i]  # −E_obs,m if negative (T4)
+                excess = e_out[i] + cut[i] + de - e_rem[i]  # −E_obs,m if negative (T4)
                 if pc and excess > 0.0:
                     a = excess / (v * v * dt)  # eq. (T5)
                     fi -= a * v  # eq. (T6)
@@ -178,7 +210,11 @@ class TdpaMaster:
             (f[0], f[1], f[2]),
             (e_in[0], e_in[1], e_in[2]),
             (e_out[0], e_out[1], e_out[2]),
-            (e_rem[0] - e_out[0], e_rem[1] - e_out[1], e_rem[2] - e_out[2]),
+            (
+                e_rem[0] - e_out[0] - cut[0],
+                e_rem[1] - e_out[1] - cut[1],
+                e_rem[2] - e_out[2] - cut[2],
+            ),
             (alpha[0], alpha[1], alpha[2]),
             (e_pc[0], e_pc[1], e_pc[2]),
         )
@@ -221,6 +257,7 @@ class TdpaSlave:
         self._e_in = [0.0, 0.0, 0.0]
         self._e_out = [0.0, 0.0, 0.0]
         self._withheld = [0.0, 0.0, 0.0]
+        self._e_cut = [0.0, 0.0, 0.0]  # surplus above E_max, reflected or dissipated (T9)
 
     def receive(self, tick: int, p_W_master_m: VecLike, energy_in_J: VecLike) -> bool:
         """Latch the master's message of ``tick``: its tool-tip position and E_in,m."""
@@ -245,14 +282,21 @@ class TdpaSlave:
         kc_dt = cfg.drift_gain_per_s * dt
         c_max = cfg.drift_max_speed_m_per_s * dt
         xd, e_in, e_out, e_rem = self._xd, self._e_in, self._e_out, self._e_in_remote
-        xm, used, wh = self._xm_rx, self._xm_used, self._withheld
+        xm, used, wh, cut = self._xm_rx, self._xm_used, self._withheld, self._e_cut
+        cap = cfg.observer_cap_J
         vd = [0.0, 0.0, 0.0]
         drift = [0.0, 0.0, 0.0]
         for i in range(3):
             if xm is None:
                 continue
             fs = float(f_env_N[i])
-            avail = e_rem[i] - e_out[i] if pc else _INF  # E_obs,s before this tick (T3)
+            if pc:
+                avail = e_rem[i] - e_out[i] - cut[i]  # E_obs,s before this tick (T3)
+                if avail > cap:  # eq. (T9): hold at most E_max
+                    cut[i] += avail - cap
+                    avail = cap
+            else:
+                avail = _INF
             d_ref = xm[i] - used[i]
             used[i] = xm[i]
             de1 = -fs * d_ref  # output energy of the nominal step
@@ -284,12 +328,17 @@ class TdpaSlave:
                 e_in[i] -= de  # eq. (T1)
             vd[i] = step / dt
             drift[i] = xm[i] - xd[i]
+        r = cut if cfg.reflect_surplus else _ZERO
         return TdpaSlaveOut(
             (xd[0], xd[1], xd[2]),
             (vd[0], vd[1], vd[2]),
-            (e_in[0], e_in[1], e_in[2]),
+            (e_in[0] + r[0], e_in[1] + r[1], e_in[2] + r[2]),  # eq. (T10)
             (e_out[0], e_out[1], e_out[2]),
-            (e_rem[0] - e_out[0], e_rem[1] - e_out[1], e_rem[2] - e_out[2]),
+            (
+                e_rem[0] - e_out[0] - cut[0],
+                e_rem[1] - e_out[1] - cut[1],
+                e_rem[2] - e_out[2] - cut[2],
+            ),
             (drift[0], drift[1], drift[2]),
             (wh[0], wh[1], wh[2]),
         )
