@@ -42,6 +42,7 @@ POINTS: list[tuple[str, str, float, dict[str, Any]]] = [
     ("tdpa_0", "tdpa", 0.0, {}),
     ("wave_0", "wave", 0.0, {}),
     ("tdpa_100", "tdpa", 100.0, {}),
+    ("tdpa_500", "tdpa", 500.0, {}),
     ("tdpa_pc_off_100", "tdpa", 100.0, {"tdpa": {"passivity_control": False}}),
     ("wave_100", "wave", 100.0, {}),
     ("wave_unmatched_100", "wave", 100.0, {"wave": {"match_master": False, "match_slave": False}}),
@@ -69,7 +70,7 @@ def reports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         return {k: f.result() for k, f in futs.items()}
 
 
-@pytest.mark.parametrize("name", ["tdpa_0", "wave_0", "tdpa_100", "wave_100"])
+@pytest.mark.parametrize("name", ["tdpa_0", "wave_0", "tdpa_100", "tdpa_500", "wave_100"])
 def test_stable_and_the_channel_generates_no_energy(reports: dict[str, Any], name: str) -> None:
     rep = reports[name]
     m = rep["metrics"]

@@ -251,6 +251,31 @@ def test_tdpa_slave_position_modulation_and_drift_compensation() -> None:
     assert o.energy_out_J[2] == pytest.approx(2e-3)
 
 
+def test_tdpa_energy_bound_caps_banked_energy_and_reflects_the_slave_surplus() -> None:
+    """(T9)-(T10): 0.1 J banked at each side (free-space artefacts) is cut to E_max; the
+    master dissipates its cut, the slave sends its cut back as input energy; with the PC
+    off nothing is cut (the plain P-F witness stays plain)."""
+    cfg = TdpaConfig(observer_cap_J=0.005, master_observer_cap_J=0.01)
+    m = TdpaMaster(cfg, DT)
+    m.receive(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.1))
+    o = m.step((0.0, 0.0, 0.0))
+    assert o.observer_J[2] == pytest.approx(0.01) and o.dissipated_J[2] == pytest.approx(0.09)
+    s = TdpaSlave(cfg, DT, (0.0, 0.0, 0.0))
+    s.receive(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.1))
+    so = s.step((0.0, 0.0, 0.0))
+    assert so.observer_J[2] == pytest.approx(0.005)
+    assert so.energy_in_J[2] == pytest.approx(0.095)  # reflected to the master (T10)
+    s.receive(1, (0.0, 0.0, -0.01), (0.0, 0.0, 0.1))  # 10 mm in against 20 N: 0.2 J asked
+    so = s.step((0.0, 0.0, 20.0))
+    assert so.energy_out_J[2] == pytest.approx(0.005)  # only the bounded energy is spent
+    d = TdpaSlave(TdpaConfig(reflect_surplus=False), DT, (0.0, 0.0, 0.0))
+    d.receive(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.1))
+    assert d.step((0.0, 0.0, 0.0)).energy_in_J[2] == 0.0  # dissipated, not reflected
+    off = TdpaMaster(TdpaConfig(passivity_control=False), DT)
+    off.receive(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.1))
+    assert off.step((0.0, 0.0, 0.0)).observer_J[2] == pytest.approx(0.1)
+
+
 def test_config_validation() -> None:
     with pytest.raises(ConfigError, match="impedance_N_s_per_m"):
         WaveConfig(impedance_N_s_per_m=(1.0, -1.0, 1.0))
@@ -260,6 +285,8 @@ def test_config_validation() -> None:
         WaveConfig(slave_mass_kg=-0.1)
     with pytest.raises(ConfigError, match="drift_max_speed"):
         TdpaConfig(drift_max_speed_m_per_s=0.0)
+    with pytest.raises(ConfigError, match="observer_cap_J"):
+        TdpaConfig(observer_cap_J=0.0)
 
 
 # ------------------------------------------------------------------ closed loop
