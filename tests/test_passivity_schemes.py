@@ -175,6 +175,7 @@ BASE = textwrap.dedent(
         ("wave", "[schemes.wave]\nbogus = 1", ["schemes.wave.bogus", "unknown key"]),
         ("tdpa", "[schemes.tdpa]\npassivity_control = 1", ["passivity_control", "true"]),
         ("tdpa", "[schemes.tdpa]\ndrift_max_speed_m_per_s = 0", ["drift_max_speed"]),
+        ("tdpa", "[schemes.tdpa]\nobserver_cap_J = -1", ["observer_cap_J"]),
         ("mmt", "[schemes.mmt]\nx = 1", ["schemes.mmt", "no parameters"]),
         ("mmt", "[schemes.nope]\nx = 1", ["schemes.nope", "unknown"]),
     ],
