@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -118,3 +120,33 @@ def test_weighted_update_equals_weighted_batch() -> None:
     th, P = batch_least_squares((8.0, 0.03, 1.3), (100.0, 1.0, 10.0), phi, y, w)
     np.testing.assert_allclose(est.theta, th, rtol=1e-7)
     np.testing.assert_allclose(est.P, P, rtol=1e-5, atol=1e-12)
+
+
+@pytest.mark.parametrize("impl", ["scalar", "batch"])
+def test_box_projection_keeps_correlated_fit(impl: str) -> None:
+    """A Hunt–Crossley law outside the n box (n = 4.5 > 3) over a narrow penetration range
+    (ln δx nearly constant: ln K and n collinear). Clipping n alone left ln K where the
+    unconstrained n put it and the prediction off by e^(1.5·|ln δx|) ≈ 2000× (the foam
+    block under delay); the P⁻¹-metric projection keeps the fit: ln K follows n onto its
+    bound and the prediction stays near the best fit with n = 3."""
+    rng = np.random.default_rng(5)
+    d = rng.uniform(5.5e-3, 6.5e-3, 400)
+    f = 2e11 * d**4.5 * np.exp(rng.normal(0.0, 0.01, d.size))  # ≈ 1–2 N
+    y, phi = np.log(f), np.stack([np.ones_like(d), np.zeros_like(d), np.log(d)], axis=1)
+    lo, hi = (-10.0, 0.0, 0.5), (30.0, 10.0, 3.0)
+    args = ((math.log(3000.0), 1 / 30, 1.3), (100.0, 1.0, 10.0), 20.0, 1.0, 1e-9, 1e3)
+    if impl == "scalar":
+        s3 = Sprls3(*args, theta_lo=lo, theta_hi=hi)
+        for k in range(d.size):
+            s3.update(float(y[k]), *(float(v) for v in phi[k]))
+        theta = np.array(s3.theta)
+    else:
+        bs = BatchSprls(1, *args, theta_lo=lo, theta_hi=hi)
+        for k in range(d.size):
+            bs.update(y[k : k + 1], phi[k : k + 1], np.array([True]))
+        theta = bs.theta[0]
+    assert theta[2] == pytest.approx(3.0)
+    ln_k_best = float(np.mean(y - 3.0 * np.log(d)))  # least squares with n on its bound
+    resid = y - phi @ theta
+    assert abs(theta[0] - ln_k_best) < 0.2
+    assert float(np.sqrt(np.mean(resid**2))) < 0.2

@@ -18,7 +18,16 @@ Robustness (not in the paper):
   ``p_max`` it is scaled down to it (collapse of a blow-up, stays PSD); if its smallest
   diagonal falls below ``p_min`` that deficit is added to the diagonal (stays PSD and
   can never collapse to zero, so tracking is never lost for good).
-- θ is projected onto the box ``[theta_lo, theta_hi]`` after each update.
+- θ is projected onto the box ``[theta_lo, theta_hi]`` after each update, in the metric
+  of P⁻¹ (:func:`project_box`): the coordinate furthest outside its bound (in units of its
+  std ``√P_ii``) is set onto the bound and the others move with it along P's column,
+  ``θ ← θ + P_{:,i} (b_i − θ_i) / P_ii`` (the minimiser of ``(θ − θ̂)ᵀ P⁻¹ (θ − θ̂)`` with
+  ``θ_i = b_i``: the constrained least-squares estimate for one active bound); then any
+  coordinate still outside is clipped. Clipping alone is wrong for correlated
+  parameters: HC's ln K and n are nearly collinear (``ln δx`` varies little within a
+  contact), so clipping n by Δn without moving ln K shifts the prediction by
+  ``Δn · ln δx`` log units (at n clipped from 4.8 to 3 and δx = 6 mm: e⁹ ≈ 8000× the
+  force; seen on the foam block under a 500 ms round trip).
 - A sample is *missing* for an axis when ``mask`` is False there: that axis keeps θ,
   P and the stored previous error unchanged (explicit "no sample").
 - Non-finite y or φ are treated as missing.
@@ -45,7 +54,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["BatchSprls", "Sprls2", "Sprls3", "batch_least_squares", "nint"]
+__all__ = ["BatchSprls", "Sprls2", "Sprls3", "batch_least_squares", "nint", "project_box"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -55,6 +64,33 @@ def nint(v: ArrayLike) -> FloatArray:
     """Eq. (7): ``v`` where ``v ≥ 0.5`` else 0 (component-wise)."""
     arr = np.asarray(v, dtype=np.float64)
     return np.where(arr >= 0.5, arr, 0.0)
+
+
+def project_box(
+    theta: list[float], P: list[list[float]], lo: list[float], hi: list[float]
+) -> list[float]:
+    """θ onto the box ``[lo, hi]`` in the metric of P⁻¹ (module doc, "Robustness").
+
+    Plain Python (called only when θ left its box; the per-tick path stays float code).
+    θ already inside is returned unchanged."""
+    m = len(theta)
+    th = list(theta)
+    worst, i_w, b_w = 0.0, -1, 0.0
+    for i in range(m):
+        b = lo[i] if th[i] < lo[i] else hi[i] if th[i] > hi[i] else th[i]
+        if b != th[i]:
+            pii = P[i][i]
+            v = abs(b - th[i]) / math.sqrt(pii) if pii > 0.0 else math.inf
+            if v > worst or i_w < 0:
+                worst, i_w, b_w = v, i, b
+    if i_w < 0:
+        return th
+    pii = P[i_w][i_w]
+    if pii > 0.0 and math.isfinite(pii):
+        step = (b_w - th[i_w]) / pii
+        th = [th[j] + P[j][i_w] * step for j in range(m)]  # θ + P_{:,i} (b_i − θ_i) / P_ii
+        th[i_w] = b_w
+    return [min(max(th[j], lo[j]), hi[j]) for j in range(m)]
 
 
 class BatchSprls:
@@ -103,9 +139,16 @@ class BatchSprls:
         th = np.asarray(theta, dtype=np.float64).reshape(self.m)
         pm = np.asarray(P, dtype=np.float64).reshape(self.m, self.m)
         if np.all(np.isfinite(th)) and np.all(np.isfinite(pm)):
-            self.theta[axis] = np.clip(th, self.theta_lo, self.theta_hi)
             self.P[axis] = self._bound(0.5 * (pm + pm.T)[None])[0]
+            self.theta[axis] = self._project(th, self.P[axis])
             self.e_prev[axis] = 0.0
+
+    def _project(self, th: FloatArray, P: FloatArray) -> FloatArray:
+        if np.all((th >= self.theta_lo) & (th <= self.theta_hi)) or not np.isfinite(th).all():
+            return np.clip(th, self.theta_lo, self.theta_hi)
+        return np.array(
+            project_box(th.tolist(), P.tolist(), self.theta_lo.tolist(), self.theta_hi.tolist())
+        )
 
     def _bound(self, P: FloatArray) -> FloatArray:
         diag = P[:, self._di, self._di]
@@ -150,7 +193,9 @@ class BatchSprls:
                 pert = np.minimum(self.beta * np.where(g >= 0.5, g, 0.0), self.p_max)
                 p_new[:, self._di, self._di] += pert[:, None]
         p_new = self._bound(p_new)
-        np.clip(theta_new, self.theta_lo, self.theta_hi, out=theta_new)
+        out = ((theta_new < self.theta_lo) | (theta_new > self.theta_hi)).any(axis=1)
+        for a in np.flatnonzero(out):  # P⁻¹-metric projection (module doc)
+            theta_new[a] = self._project(theta_new[a], p_new[a])
         if all_ok and np.isfinite(theta_new).all() and np.isfinite(p_new).all():
             self.theta[:] = theta_new
             self.P[:] = p_new
@@ -233,11 +278,18 @@ class Sprls2:
         pm = np.asarray(P, dtype=np.float64).reshape(2, 2)
         if not (np.all(np.isfinite(th)) and np.all(np.isfinite(pm))):
             return
-        self.t0 = min(max(float(th[0]), self.lo0), self.hi0)
-        self.t1 = min(max(float(th[1]), self.lo1), self.hi1)
         p01 = 0.5 * (float(pm[0, 1]) + float(pm[1, 0]))
         self.p00, self.p01, self.p11 = self._bound(float(pm[0, 0]), p01, float(pm[1, 1]))
+        self.t0, self.t1 = self._project(float(th[0]), float(th[1]), self.p00, self.p01, self.p11)
         self.e_prev = 0.0
+
+    def _project(self, t0: float, t1: float, a: float, b: float, c: float) -> tuple[float, float]:
+        if self.lo0 <= t0 <= self.hi0 and self.lo1 <= t1 <= self.hi1:
+            return t0, t1
+        if not (_isfinite(t0) and _isfinite(t1)):
+            return min(max(t0, self.lo0), self.hi0), min(max(t1, self.lo1), self.hi1)
+        r = project_box([t0, t1], [[a, b], [b, c]], [self.lo0, self.lo1], [self.hi0, self.hi1])
+        return r[0], r[1]
 
     def _bound(self, a: float, b: float, c: float) -> tuple[float, float, float]:
         dmax = a if a > c else c
@@ -276,8 +328,7 @@ class Sprls2:
                 a += pert
                 c += pert
         a, b, c = self._bound(a, b, c)
-        n0 = min(max(n0, self.lo0), self.hi0)
-        n1 = min(max(n1, self.lo1), self.hi1)
+        n0, n1 = self._project(n0, n1, a, b, c)
         if not (
             _isfinite(e)
             and _isfinite(n0)
@@ -370,9 +421,6 @@ class Sprls3:
         pm = np.asarray(P, dtype=np.float64).reshape(3, 3)
         if not (np.all(np.isfinite(th)) and np.all(np.isfinite(pm))):
             return
-        self.t0 = min(max(float(th[0]), self.lo0), self.hi0)
-        self.t1 = min(max(float(th[1]), self.lo1), self.hi1)
-        self.t2 = min(max(float(th[2]), self.lo2), self.hi2)
         ps = 0.5 * (pm + pm.T)
         (
             self.p00,
@@ -389,7 +437,28 @@ class Sprls3:
             float(ps[1, 2]),
             float(ps[2, 2]),
         )
+        self.t0, self.t1, self.t2 = self._project(
+            (float(th[0]), float(th[1]), float(th[2])),
+            (self.p00, self.p01, self.p02, self.p11, self.p12, self.p22),
+        )
         self.e_prev = 0.0
+
+    def _project(
+        self, t: tuple[float, float, float], p: tuple[float, float, float, float, float, float]
+    ) -> tuple[float, float, float]:
+        t0, t1, t2 = t
+        if self.lo0 <= t0 <= self.hi0 and self.lo1 <= t1 <= self.hi1 and self.lo2 <= t2 <= self.hi2:
+            return t0, t1, t2
+        lo, hi = [self.lo0, self.lo1, self.lo2], [self.hi0, self.hi1, self.hi2]
+        if not (_isfinite(t0) and _isfinite(t1) and _isfinite(t2)):
+            return (
+                min(max(t0, lo[0]), hi[0]),
+                min(max(t1, lo[1]), hi[1]),
+                min(max(t2, lo[2]), hi[2]),
+            )
+        a, b, c, d, e, f = p
+        r = project_box([t0, t1, t2], [[a, b, c], [b, d, e], [c, e, f]], lo, hi)
+        return r[0], r[1], r[2]
 
     def _bound(
         self, a: float, b: float, c: float, d: float, e: float, f: float
@@ -447,9 +516,7 @@ class Sprls3:
                 nd += pert
                 nf += pert
         na, nb, nc, nd, ne, nf = self._bound(na, nb, nc, nd, ne, nf)
-        n0 = min(max(n0, self.lo0), self.hi0)
-        n1 = min(max(n1, self.lo1), self.hi1)
-        n2 = min(max(n2, self.lo2), self.hi2)
+        n0, n1, n2 = self._project((n0, n1, n2), (na, nb, nc, nd, ne, nf))
         if not (
             _isfinite(err)
             and _isfinite(n0)
