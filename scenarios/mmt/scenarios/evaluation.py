@@ -21,9 +21,18 @@ Definitions (also in scenarios/README.md):
   old definition): from when K (and n for HC) stays within 5 % of its end-of-contact value
   (:func:`mmt.core.metrics`); it says the estimate stopped moving, not that it is right.
 - **A-priori NRMSE** (``nrmse_prior_pct``, ``nrmse_prior_truth_pct``): the NRMSE of the
-  prediction made *before* the sample updates θ, ``f̂_k|k−1 = d·f_model(θ_{k−1}; δ_k, δ̇_k)``
-  (δ̇ the backward difference of the logged penetration), against the measured and the true
-  force. The paper-style NRMSE uses θ_k, already updated with the sample it predicts.
+  prediction made *before* the sample updates θ,
+  ``f̂_k|k−1 = d·f_{m_{k−1}}(θ_{k−1}; δ_k, δ̇_k)`` with the model ``m_{k−1}`` selected
+  before the sample (0 where none was: at the detection tick the estimator had no model
+  yet; taking tick k's model there put the KV prior θ₀ on a back-tracked δx, 46 N against
+  1.5 N on the foam block)
+  (δ̇ the backward difference of the penetration at a fixed origin and direction,
+  ``d_k·(p_{k−1} − p_k)/dt`` of the logged tip position ``p_tip_m``, from which the
+  estimator computes ``δx = d·(origin − p)``), against the measured and the true force.
+  The paper-style NRMSE uses θ_k, already updated with the sample it predicts. (The
+  difference of the logged penetration itself is no rate where the origin moves, i.e. at
+  the detection tick, 0 → δx, and at each origin refit, up to 2 mm in one tick: with the
+  damping term those ticks alone gave a-priori NRMSEs of 60–115 % on the foam block.)
 - **Steady-state force error master vs slave**: over the operator's holds inside the
   contact, from ``settle`` (0.3 s plus the round trip) after both the hold's and the
   contact's start (without a script: from ``max(1 s, 40 %)`` into the contact until 0.3 s
@@ -256,11 +265,11 @@ def _prior_prediction_N(
     slave: dict[str, NDArray[Any]], s0: int, s1: int, a: int, dt_s: float
 ) -> FloatArray:
     """``f̂_k|k−1`` over rows [s0 + 1, s1) (module doc: a-priori NRMSE)."""
-    pen = np.asarray(slave["est_pen_m"][s0:s1, a], dtype=np.float64)
-    rate = np.diff(pen) / dt_s
-    pen = pen[1:]
+    pen = np.asarray(slave["est_pen_m"][s0 + 1 : s1, a], dtype=np.float64)
     d = np.asarray(slave["est_direction"][s0 + 1 : s1, a], dtype=np.float64)
-    model = np.asarray(slave["est_model"][s0 + 1 : s1, a])
+    p_m = np.asarray(slave["p_tip_m"][s0:s1, a], dtype=np.float64)
+    rate = d * -np.diff(p_m) / dt_s  # δ̇ at a fixed origin: d·(p_{k−1} − p_k)/dt
+    model = np.asarray(slave["est_model"][s0 : s1 - 1, a])  # m_{k−1}: the model before the sample
     kv = np.asarray(slave["est_theta_kv"][s0 : s1 - 1, a], dtype=np.float64)
     hc = np.asarray(slave["est_theta_hc"][s0 : s1 - 1, a], dtype=np.float64)
     k_hc = np.exp(np.clip(hc[:, 0], -50.0, 50.0))
