@@ -161,7 +161,7 @@ class MmtSlave:
             pe = prev.estimate
             p_g = self.guard.limit(
                 k, p_des, cmd.ve_contact, pe.contact, pe.direction, prev.p_W_tip_m,
-                prev.f_measured_N, pe.penetration_m, cmd.f_rendered_N,
+                prev.f_measured_N, pe.penetration_m, cmd.f_rendered_N, pe.confirmed,
             )  # fmt: skip
             if p_g.tolist() != p_des.tolist():  # (all finite) cheaper than array_equal
                 v_des = np.where(p_g != p_des, 0.0, v_des)

@@ -39,11 +39,23 @@ force starts from zero, and ``Δ_i`` shrinks toward 0 by at most the JND budget 
 per tick (and at most ``max_shift_rate_m_per_s``), so master and slave end up agreeing
 on the surface.
 
-Confirmation (issue 13): a contact is rendered only once the slave's estimator confirms
-it as persistent (``EnvironmentEstimate.confirmed``): a tentative detection, e.g. a
-ringing of the tool mount read as force, never reaches the operator. If the slave
-withdraws the confirmation of a rendered contact (contact still flagged, no longer
-confirmed), the model is dropped and its force blended out within the JND budget.
+Confirmation (issue 13): a contact is rendered in full only once the slave's estimator
+confirms it as persistent (``EnvironmentEstimate.confirmed``). A *tentative* contact
+(detected, not yet confirmed) is rendered from the same onset as a confirmed one, but its
+force magnitude is capped at ``tentative_force_N`` (default 0.4 N: below the 0.5 N the
+project accepts as a phantom force, issue 13), or at the force already being rendered on
+the axis when the contact started, if larger (a re-touch of a kept model, no step down).
+So a transient the estimator drops within its persistence window (a ringing of the tool
+mount read as force) can at most be felt as a sub-threshold touch, while a real contact
+brakes the master from its detection on instead of ``confirm_time_s`` later (the master
+otherwise sinks unopposed for that time, and the slave follows it deeper: a larger onset
+force peak). A tentative model ends with its contact (never kept after the slave left):
+its force is blended out within the JND budget. At confirmation the cap goes: the surface
+is shifted (as at an onset, below) so that the full stiffness acts at once from the
+capped force. ``tentative_force_N = 0`` renders nothing before confirmation. If the slave
+withdraws the confirmation of a confirmed, rendered contact (contact still flagged, no
+longer confirmed: a new contact on that axis), the model is dropped and its force blended
+out within the JND budget.
 
 Contact end: when the slave reports that it left the object, the VE keeps the object's
 model (the object is still there: the master may come back before the slave does, e.g.
@@ -163,8 +175,10 @@ class VirtualEnvConfig:
     release_distance_m: float = 0.003
     keep_s: float = 0.5
     max_shift_rate_m_per_s: float = 0.02
+    tentative_force_N: float = 0.4
 
     def __post_init__(self) -> None:
+        require_nonnegative("tentative_force_N", self.tentative_force_N)
         require_range("blend_fraction", self.blend_fraction, 1e-6, JND_FRACTION)
         require_nonnegative("release_distance_m", self.release_distance_m)
         require_nonnegative("keep_s", self.keep_s)
@@ -249,6 +263,10 @@ class VirtualEnvironment:
         self._shift = [0.0, 0.0, 0.0]  # onset offset Δ_i ≥ 0 (m), see module doc
         self._released = [False, False, False]
         self._released_ticks = [0, 0, 0]
+        # per axis: the model rendered is a tentative contact (not yet confirmed), its
+        # force capped at _cap (module doc, confirmation)
+        self._tent = [False, False, False]
+        self._cap = [math.inf, math.inf, math.inf]
 
     # ------------------------------------------------------------------ state
     @property
@@ -273,10 +291,11 @@ class VirtualEnvironment:
         """Per axis: a contact model the slave currently confirms is rendered (not a model
         kept after the slave left, not faded out). Sent to the slave (``ve_contact``)."""
         live = self._g > 0.5
+        c, r, t = self._code, self._released, self._tent
         return (
-            live and self._code[0] != MODEL_NONE and not self._released[0],
-            live and self._code[1] != MODEL_NONE and not self._released[1],
-            live and self._code[2] != MODEL_NONE and not self._released[2],
+            live and c[0] != MODEL_NONE and not r[0] and not t[0],
+            live and c[1] != MODEL_NONE and not r[1] and not t[1],
+            live and c[2] != MODEL_NONE and not r[2] and not t[2],
         )
 
     def fade_out(self) -> None:
@@ -310,6 +329,7 @@ class VirtualEnvironment:
         # estimate without the flag (VeModel, tools) counts its contacts as confirmed
         conf_raw = getattr(est, "confirmed", None)
         confirmed = contact if conf_raw is None else np.asarray(conf_raw).tolist()
+        render_tentative = cfg.tentative_force_N > 0.0
         origin = np.asarray(est.origin_m, dtype=float).tolist()
         direction = np.asarray(est.direction).tolist()
         g = self._g
@@ -317,20 +337,31 @@ class VirtualEnvironment:
             pi, vi = float(p[i]), float(v[i])
             m_old, _ = self._mag(i, pi, vi)
             r_old = g * (self._dir[i] * self._s[i] * m_old + self._h[i])
+            if self._tent[i] and abs(r_old) > self._cap[i]:
+                r_old = math.copysign(self._cap[i], r_old)  # as rendered (step())
             # no blend step already scheduled for this tick (else steps would add up)
             settled = not self._moved[i] and self._h[i] == 0.0 and self._s[i] == 1.0
             d = int(direction[i])
             code = int(model[i])
-            in_contact = (
-                bool(contact[i])
-                and bool(confirmed[i])
-                and d in (-1, 1)
-                and code in (MODEL_KV, MODEL_HC)
-            )
+            conf_i = bool(confirmed[i])
+            valid = bool(contact[i]) and d in (-1, 1) and code in (MODEL_KV, MODEL_HC)
+            if (
+                valid
+                and not conf_i
+                and self._code[i] != MODEL_NONE
+                and not self._tent[i]
+                and not self._released[i]
+            ):
+                # the slave withdrew its confirmation of the contact being rendered (a
+                # new contact on the axis): blend the old force out at the JND rate
+                self._forget(i, r_old)
+                continue
+            in_contact = valid and (conf_i or render_tentative)
             if not in_contact and self._code[i] != MODEL_NONE:
-                if contact[i] and not confirmed[i] and not self._released[i]:
-                    # the slave withdrew its confirmation of the contact being rendered:
-                    # no object there; blend the force out at the JND rate (_forget)
+                if self._tent[i] or (contact[i] and not conf_i and not self._released[i]):
+                    # a tentative contact ended (never confirmed: e.g. a ringing), or the
+                    # confirmation was withdrawn: no object there; blend the force out
+                    # at the JND rate (_forget)
                     self._forget(i, r_old)
                     continue
                 # the slave left the object: keep its model (the object is still there)
@@ -340,6 +371,10 @@ class VirtualEnvironment:
                     self._released_ticks[i] = 0
                 continue
             onset = in_contact and (self._code[i] == MODEL_NONE or self._released[i])
+            # the cap goes at confirmation: re-shift the surface as at an onset, so the
+            # full stiffness acts at once from the (capped) force being rendered
+            confirming = in_contact and conf_i and self._tent[i]
+            tent_before = self._tent[i]
             self._released[i] = False
             if not in_contact:
                 code = MODEL_NONE
@@ -358,7 +393,15 @@ class VirtualEnvironment:
                 p1, p2, p3 = 0.0, 0.0, 1.0
             if not all(math.isfinite(x) for x in (p1, p2, p3, origin[i])):
                 code, p1, p2, p3 = MODEL_NONE, 0.0, 0.0, 1.0
-                onset = False
+                onset = confirming = False
+            if code == MODEL_NONE:
+                self._tent[i], self._cap[i] = False, math.inf
+            elif not conf_i:
+                if onset or not tent_before:  # cap: no step down from a kept model's force
+                    self._cap[i] = max(cfg.tentative_force_N, abs(r_old))
+                self._tent[i] = True
+            else:
+                self._tent[i], self._cap[i] = False, math.inf
             if code != MODEL_NONE:
                 if cfg.origin_policy == "slave_origin":
                     self._origin[i] = origin[i]
@@ -367,7 +410,7 @@ class VirtualEnvironment:
             self._code[i], self._p1[i], self._p2[i], self._p3[i] = code, p1, p2, p3
             self._dir[i] = d if code != MODEL_NONE else 0
             self._contact[i] = code != MODEL_NONE
-            if onset:
+            if onset or confirming:
                 # new contact: the master may already be inside the reported surface
                 # (detection latency, delay). Shift the surface by Δ so the force starts
                 # from the current one with the full stiffness; Δ then shrinks at a
@@ -436,6 +479,8 @@ class VirtualEnvironment:
         self._shift[i] = 0.0
         self._s[i] = 0.0
         self._h[i] = r
+        self._tent[i] = False
+        self._cap[i] = math.inf
 
     # ------------------------------------------------------------------ step
     def step(
@@ -464,6 +509,8 @@ class VirtualEnvironment:
             d = dir_[i]
             s, h = s_[i], h_[i]
             r = g * (d * s * m + h)
+            if r > self._cap[i] or -r > self._cap[i]:  # a tentative contact (module doc)
+                r = math.copysign(self._cap[i], r)
             f[i] = r
             pen[i] = dx
             if h != 0.0 or (s != 1.0 and d != 0):

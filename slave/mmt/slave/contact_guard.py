@@ -56,6 +56,7 @@ class ContactGuardConfig:
 
     enabled: bool = True
     force_N: float = 3.0
+    tentative_force_N: float = 1.5
     release_rate_m_per_s: float = 0.01
     release_force_rate_N_per_s: float = 20.0
     jnd_fraction: float = JND_FRACTION
@@ -63,6 +64,7 @@ class ContactGuardConfig:
 
     def __post_init__(self) -> None:
         require_positive("force_N", self.force_N)
+        require_positive("tentative_force_N", self.tentative_force_N)
         require_positive("jnd_fraction", self.jnd_fraction)
         require_positive("jnd_floor_N", self.jnd_floor_N)
         require_positive("release_rate_m_per_s", self.release_rate_m_per_s)
@@ -101,6 +103,7 @@ class ContactGuard:
         f_meas_N: NDArray[np.float64],
         penetration_m: NDArray[np.float64] | None = None,
         f_rendered_N: NDArray[np.float64] | None = None,
+        confirmed: NDArray[np.bool_] | None = None,
     ) -> NDArray[np.float64]:
         """The command to track at tick ``k`` (a copy, clamped where the guard holds).
 
@@ -127,7 +130,10 @@ class ContactGuard:
                 self.direction[i] = d
             if not self.active[i]:
                 continue
-            if math.isnan(self.x_lim[i]) and d * float(f_meas_N[i]) >= cfg.force_N:
+            # a tentative contact (not yet confirmed) is held from a lower force
+            tentative = confirmed is not None and not bool(confirmed[i])
+            f_latch = cfg.tentative_force_N if tentative else cfg.force_N
+            if math.isnan(self.x_lim[i]) and d * float(f_meas_N[i]) >= f_latch:
                 self.x_lim[i] = float(p_tip_m[i])
             if bool(master_has_model[i]) and not self.handed_over[i]:
                 self.handed_over[i] = True
