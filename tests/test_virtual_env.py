@@ -276,7 +276,7 @@ def _estimate(contact: bool, confirmed: bool, seq: int) -> EnvironmentEstimate:
 
 
 def test_only_confirmed_contacts_are_rendered_and_a_retraction_fades_within_the_jnd() -> None:
-    ve = VirtualEnvironment(VirtualEnvConfig())
+    ve = VirtualEnvironment(VirtualEnvConfig(tentative_force_N=0.0))  # nothing before confirmed
     p, v, q = (0.45, 0.0, 0.198), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0)  # 2 mm inside
     for k in range(30):  # tentative: nothing rendered
         out = ve.step(p, v, q, _estimate(True, False, k))
@@ -296,3 +296,42 @@ def test_only_confirmed_contacts_are_rendered_and_a_retraction_fades_within_the_
     assert np.all(steps <= 0.1 * np.abs(faded[:-1]) + 0.05 + 1e-12)
     assert faded[-1] == 0.0 and faded[1] > 0.0  # blended, not dropped
     assert ve.active_contact == (False, False, False)
+
+
+def test_a_tentative_contact_is_capped_forgotten_when_it_ends_and_full_once_confirmed() -> None:
+    """Default VE: a tentative contact brakes the master from detection, at most
+    ``tentative_force_N``; if it ends unconfirmed its force is blended out and no model is
+    kept; confirmed, the full stiffness acts from the capped force, no step above the JND."""
+    cap = VirtualEnvConfig().tentative_force_N
+    q, v = (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, -0.01)
+    # 1) a transient: the master moves 10 mm/s into a tentative wall for 11 ms, then it ends
+    ve = VirtualEnvironment(VirtualEnvConfig())
+    forces = []
+    for k in range(11):
+        p = (0.45, 0.0, 0.1995 - 1e-5 * k)
+        out = ve.step(p, v, q, _estimate(True, False, k))
+        forces.append(out.f_env_N[2])
+        assert out.model == (0, 0, 1)
+    assert ve.active_contact == (False, False, False)  # the guard is not handed over
+    assert max(forces) == pytest.approx(cap) and max(forces) <= 0.5  # sub-threshold
+    for k in range(11, 60):  # the estimator dropped it: blended out, nothing kept
+        forces.append(ve.step((0.45, 0.0, 0.1994), v, q, _estimate(False, False, k)).f_env_N[2])
+    assert forces[-1] == 0.0 and ve.step((0.45, 0.0, 0.1994), v, q).model == (0, 0, 0)
+    steps = np.abs(np.diff(forces[10:]))
+    assert np.all(steps <= 0.1 * np.abs(forces[10:-1]) + 0.05 + 1e-12)
+    # 2) a real contact: tentative for 12 ms, then confirmed; the master keeps pressing
+    ve = VirtualEnvironment(VirtualEnvConfig())
+    forces = []
+    for k in range(80):
+        p = (0.45, 0.0, 0.1995 - 1e-5 * k)
+        out = ve.step(p, v, q, _estimate(True, k >= 12, k))
+        forces.append(out.f_env_N[2])
+    assert max(forces[:12]) <= cap + 1e-12 and forces[11] == pytest.approx(cap)
+    # from confirmation on at least the full stiffness (+K·10 µm = 0.05 N per tick; the
+    # onset shift shrinking within the JND adds to it), not a gain ramping up from the cap
+    assert all(b - a >= 5000.0 * 1e-5 - 1e-9 for a, b in zip(forces[13:], forces[14:]))
+    assert forces[-1] > 2.0 and ve.active_contact == (False, False, True)
+    # what is not the master's own motion (K·10 µm per tick) stays within the JND
+    jnd = [0.1 * abs(a) + 0.05 for a in forces[:-1]]
+    moved = 5000.0 * 1e-5
+    assert all(abs(b - a) - moved <= j + 1e-12 for a, b, j in zip(forces, forces[1:], jnd))

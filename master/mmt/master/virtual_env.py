@@ -267,6 +267,7 @@ class VirtualEnvironment:
         # force capped at _cap (module doc, confirmation)
         self._tent = [False, False, False]
         self._cap = [math.inf, math.inf, math.inf]
+        self._cap_decays = [False, False, False]
 
     # ------------------------------------------------------------------ state
     @property
@@ -375,6 +376,7 @@ class VirtualEnvironment:
             # full stiffness acts at once from the (capped) force being rendered
             confirming = in_contact and conf_i and self._tent[i]
             tent_before = self._tent[i]
+            kept_before = self._released[i]
             self._released[i] = False
             if not in_contact:
                 code = MODEL_NONE
@@ -397,8 +399,11 @@ class VirtualEnvironment:
             if code == MODEL_NONE:
                 self._tent[i], self._cap[i] = False, math.inf
             elif not conf_i:
-                if onset or not tent_before:  # cap: no step down from a kept model's force
+                if onset or not tent_before:  # cap: no step down from the force rendered
                     self._cap[i] = max(cfg.tentative_force_N, abs(r_old))
+                    # a kept model's force stays (the object is there); anything else
+                    # (a residual being blended out) comes down to the cap at the JND rate
+                    self._cap_decays[i] = not kept_before
                 self._tent[i] = True
             else:
                 self._tent[i], self._cap[i] = False, math.inf
@@ -509,8 +514,12 @@ class VirtualEnvironment:
             d = dir_[i]
             s, h = s_[i], h_[i]
             r = g * (d * s * m + h)
-            if r > self._cap[i] or -r > self._cap[i]:  # a tentative contact (module doc)
-                r = math.copysign(self._cap[i], r)
+            cap = self._cap[i]
+            if r > cap or -r > cap:  # a tentative contact (module doc)
+                r = math.copysign(cap, r)
+            if self._tent[i] and self._cap_decays[i] and cap > cfg.tentative_force_N:
+                cap -= cfg.blend_fraction * cap + cfg.blend_floor_N
+                self._cap[i] = cap if cap > cfg.tentative_force_N else cfg.tentative_force_N
             f[i] = r
             pen[i] = dx
             if h != 0.0 or (s != 1.0 and d != 0):
