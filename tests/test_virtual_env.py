@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -329,9 +330,11 @@ def test_a_tentative_contact_is_capped_forgotten_when_it_ends_and_full_once_conf
     assert max(forces[:12]) <= cap + 1e-12 and forces[11] == pytest.approx(cap)
     # from confirmation on at least the full stiffness (+K·10 µm = 0.05 N per tick; the
     # onset shift shrinking within the JND adds to it), not a gain ramping up from the cap
-    assert all(b - a >= 5000.0 * 1e-5 - 1e-9 for a, b in zip(forces[13:], forces[14:]))
+    assert all(b - a >= 5000.0 * 1e-5 - 1e-9 for a, b in itertools.pairwise(forces[13:]))
     assert forces[-1] > 2.0 and ve.active_contact == (False, False, True)
     # what is not the master's own motion (K·10 µm per tick) stays within the JND
     jnd = [0.1 * abs(a) + 0.05 for a in forces[:-1]]
     moved = 5000.0 * 1e-5
-    assert all(abs(b - a) - moved <= j + 1e-12 for a, b, j in zip(forces, forces[1:], jnd))
+    assert all(
+        abs(b - a) - moved <= j + 1e-12 for a, b, j in zip(forces, forces[1:], jnd, strict=False)
+    )
