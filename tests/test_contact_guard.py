@@ -120,3 +120,29 @@ def test_after_the_hand_over_the_slave_presses_no_harder_than_the_master_renders
     bound = np.maximum(1.1 * fr[200:] + 0.05, fz[200]) + step_N
     assert np.all(fz[200:] <= bound + 1e-9)
     assert fz[-1] > 7.0  # it does follow the growing rendered force (9 N at the end)
+
+
+def test_a_tentative_contact_is_held_from_the_lower_force() -> None:
+    """While the estimator has not confirmed the contact (the master renders at most its
+    tentative cap), the depth is latched at ``tentative_force_N``; confirmed, at ``force_N``."""
+    cfg = ContactGuardConfig()
+    assert cfg.tentative_force_N < cfg.force_N
+    for confirmed, f_latch in ((False, cfg.tentative_force_N), (True, cfg.force_N)):
+        g = ContactGuard(cfg, DT)
+        z_tip, held_at = 0.0005, None
+        for k in range(400):
+            z_cmd = 0.0005 - 0.01 * k * DT  # 10 mm/s into a K = 2000 N/m surface
+            pen = max(0.0, -z_tip)
+            contact = pen > 0.0
+            out = g.limit(
+                k, np.array([0.0, 0.0, z_cmd]), np.array([False, False, False]),
+                np.array([False, False, contact]), np.array([0, 0, int(contact)], np.int8),
+                np.array([0.0, 0.0, z_tip]), np.array([0.0, 0.0, K * pen]),
+                np.array([0.0, 0.0, pen]), None, np.array([False, False, confirmed]),
+            )  # fmt: skip
+            if out[2] > z_cmd and held_at is None:
+                held_at = K * pen
+            z_tip = float(out[2])
+        assert held_at is not None
+        # latched at the first tick whose force reached the threshold (≤ one tick's 20 mN more)
+        assert f_latch <= K * max(0.0, -z_tip) <= f_latch + K * 0.01 * DT + 1e-9
