@@ -28,6 +28,15 @@ T = 1 s: 4 cm into silicone, tens of newtons). The guard bounds this, per world 
    within a JND of the master's until the estimate has caught up.
 4. The guard ends at once when the estimator reports the contact over.
 
+*Tentative contacts* (issue 13): while the estimator has not confirmed the contact, the
+master renders it at most at its tentative cap (``VirtualEnvConfig.tentative_force_N``,
+0.4 N), so the slave latches its depth from the lower ``tentative_force_N`` (1.5 N):
+otherwise it follows an operator who feels next to nothing ``confirm_time_s`` deeper into
+a stiff object (onset peak 5.35 N instead of 3.47 N on the steel plate). Once confirmed,
+a latch below ``force_N`` that the master has not yet taken over (delay) moves on toward
+``force_N`` at the release rates, so under delay the slave presses as far as before the
+hand-over and the first model is identified from as much of the touch as before.
+
 With zero delay the hand-over comes within a few ticks, before ``force_N`` is reached,
 so the guard does nothing. Pure: state and inputs in, a clamped command out.
 """
@@ -52,7 +61,8 @@ class ContactGuardConfig:
     the model; ``release_rate_m_per_s`` / ``release_force_rate_N_per_s``: how fast the
     latched depth follows the master after the hand-over; ``jnd_fraction``, ``jnd_floor_N``:
     how much harder than the master renders the slave may press before it stops following
-    (the force JND, 10 % + 0.05 N)."""
+    (the force JND, 10 % + 0.05 N); ``tentative_force_N``: the latch force while the
+    estimator has not confirmed the contact (module doc, tentative contacts)."""
 
     enabled: bool = True
     force_N: float = 3.0
@@ -143,7 +153,16 @@ class ContactGuard:
                     self.active[i] = False
                 continue
             deeper = -d * (out[i] - lim)  # > 0: the command goes deeper than the latch
-            if self.handed_over[i]:
+            # confirmed, the master has no model yet, latched below force_N (a tentative
+            # latch): it moves on toward force_N at the release rates (no JND bound: the
+            # master renders nothing yet), then holds as a latch at force_N would
+            moving_on = (
+                not self.handed_over[i]
+                and not tentative
+                and deeper > 0.0
+                and d * float(f_meas_N[i]) < cfg.force_N
+            )
+            if self.handed_over[i] or moving_on:
                 if deeper <= 0.0:
                     self.active[i] = False
                     continue
@@ -154,7 +173,7 @@ class ContactGuard:
                     if k_loc > 0.0:
                         rate = min(rate, cfg.release_force_rate_N_per_s / k_loc)
                 step = rate * self.dt_s
-                if f_rendered_N is not None:
+                if f_rendered_N is not None and self.handed_over[i]:
                     f_r = max(d * float(f_rendered_N[i]), 0.0)
                     if d * float(f_meas_N[i]) > (1.0 + cfg.jnd_fraction) * f_r + cfg.jnd_floor_N:
                         step = 0.0  # the slave already presses harder than the master feels
