@@ -113,7 +113,11 @@ def test_fast_free_space_moves_over_the_lossy_link_render_nothing(tmp_path: Path
         pytest.param(
             "realtime",
             marks=pytest.mark.xfail(
-                strict=False, reason="issue 13: realtime phantom 3.76 N once under load (open)"
+                strict=False,
+                reason=(
+                    "issue 13: realtime phantom under load (3.8, 3.2 N) when the slave falls behind"
+                    " wall time (open: docs/phantom_baseline.md)"
+                ),
             ),
         ),
     ],

@@ -28,7 +28,11 @@ NO_CONTACT = {"free_space_fast"}
 #: machine at load ≈ 5 (a second CI run beside this one); an open defect of issue 13, kept
 #: visible as a non-strict expected failure rather than a widened bound
 REALTIME_INTERMITTENT = pytest.mark.xfail(
-    strict=False, reason="issue 13: realtime phantom measured 3.8 N once under load (open)"
+    strict=False,
+    reason=(
+        "issue 13: realtime phantom under load (3.8, 3.2 N) when the slave falls behind"
+        " wall time (open: docs/phantom_baseline.md)"
+    ),
 )
 
 CASES = [(name, "lockstep") for name in registered()] + [
