@@ -259,3 +259,35 @@ def test_reduced_grid_limits_name_only_what_ran() -> None:
     assert lim["a"] == {"mmt": "inf", "tdpa": "inf"} and lim["b"] == {"mmt": "inf"}
     md = _markdown({**res, "wall_s": 1.0})
     assert "- a / tdpa: inf ms (ran at 0 ms only)" in md and "b / tdpa" not in md
+
+
+def test_points_carry_every_controllers_comparison_figures(tmp_path: Path) -> None:
+    """Issue 14: perceived stiffness, drift and channel energy (the evaluation's "metrics")
+    reach each sweep point, its cell's median [min–max] and a column of sweep.md."""
+    from mmt.scenarios.config import SweepConfig
+    from mmt.scenarios.sweep import SweepPoint, _markdown, point_figures, summarise_sweep
+
+    def rep(frac: float, drift: float, energy: float) -> dict[str, Any]:
+        return {
+            "outcome": "completed", "stable": True, "contacts": [{"model": "kv"}],
+            "metrics": {
+                "perceived_stiffness_frac": frac, "drift_median_mm": drift,
+                "drift_max_mm": 2 * drift, "channel_energy_generated_J": energy,
+            },
+        }  # fmt: skip
+
+    scn = resolve_scenario("steel_plate")
+    pts = [
+        point_figures(SweepPoint("a", "wave", 100.0, seed, scn), rep(f, d, e), tmp_path)
+        for seed, (f, d, e) in enumerate([(0.08, 4.9, 0.0), (0.10, 5.1, 0.0), (0.09, 5.0, 0.0)])
+    ]
+    assert pts[0]["perceived_stiffness_pct"] == pytest.approx(8.0)
+    assert (pts[0]["drift_median_mm"], pts[0]["drift_max_mm"]) == (4.9, 9.8)
+    grid = SweepConfig(round_trip_delays_ms=(100.0,), controllers=("wave",))
+    res = summarise_sweep("x", pts, grid)
+    cell = res["cells"][0]
+    assert cell["perceived_stiffness_pct"]["median"] == pytest.approx(9.0)
+    assert cell["perceived_stiffness_pct"]["min"] == pytest.approx(8.0)
+    md = _markdown({**res, "wall_s": 1.0})
+    assert "| perceived K % | drift median / max mm | channel energy J |" in md
+    assert "| 9 [8–10] | 5.00 [4.90–5.10] / 10.00 [9.80–10.20] | 0.000 |" in md

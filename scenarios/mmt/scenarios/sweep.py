@@ -120,6 +120,10 @@ def _traffic(rep: dict[str, Any]) -> dict[str, float | None]:
     return out
 
 
+def _pct(frac: float | None) -> float | None:
+    return None if frac is None else 100.0 * frac
+
+
 def point_figures(point: SweepPoint, rep: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     """The flat figures of one run (the worst contact's where a run has several)."""
     contacts = rep.get("contacts", [])
@@ -127,6 +131,7 @@ def point_figures(point: SweepPoint, rep: dict[str, Any], run_dir: Path) -> dict
     k_err = [abs(e["K_pct"]) for e in errs if e.get("K_pct") is not None]
     n_err = [abs(e["n_abs"]) for e in errs if e.get("n_abs") is not None]
     completed = rep.get("outcome") == "completed"
+    metrics = rep.get("metrics") or {}
     return {
         "script": point.script,
         "round_trip_ms": point.round_trip_ms,
@@ -152,6 +157,11 @@ def point_figures(point: SweepPoint, rep: dict[str, Any], run_dir: Path) -> dict
         "models": [c.get("model") for c in contacts],
         "objects": [c.get("object") for c in contacts],
         "residual_pct": _worst(contacts, "nrmse_pct"),
+        # the figures every controller is compared by (issue 14: evaluation's "metrics")
+        "perceived_stiffness_pct": _pct(metrics.get("perceived_stiffness_frac")),
+        "drift_median_mm": metrics.get("drift_median_mm"),
+        "drift_max_mm": metrics.get("drift_max_mm"),
+        "channel_energy_J": metrics.get("channel_energy_generated_J"),
         "contact_made": bool(contacts),
         "run_dir": str(run_dir),
         "wall_s": (rep.get("timing") or {}).get("wall_s"),
@@ -366,9 +376,10 @@ def _markdown(res: dict[str, Any]) -> str:
         "| script | controller | round trip ms | stable (seeds) | force err ss % |"
         " peak / steady | pos. err median mm | pos. err settled mm | NRMSE vs truth % |"
         " a-priori NRMSE vs truth % | conv. vs truth s | conv. vs end s | K err % | n err |"
-        " models | phantom max N | s2m msg/s | s2m B/s | s2m estimates/s | m2s msg/s |"
-        " m2s B/s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        " models | perceived K % | drift median / max mm | channel energy J |"
+        " phantom max N | s2m msg/s | s2m B/s | s2m estimates/s | m2s msg/s | m2s B/s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "---|---|---|",
     ]
     for c in res["cells"]:
         lines.append(
@@ -380,6 +391,9 @@ def _markdown(res: dict[str, Any]) -> str:
             f" {_m(c['nrmse_truth_pct'])} | {_m(c['nrmse_prior_truth_pct'])} |"
             f" {_m(c['convergence_truth_s'])} | {_m(c['convergence_end_s'])} |"
             f" {_m(c['K_err_pct'])} | {_m(c['n_err_abs'], 3)} | {','.join(c['models'])} |"
+            f" {_m(c['perceived_stiffness_pct'], 0)} |"
+            f" {_m(c['drift_median_mm'])} / {_m(c['drift_max_mm'])} |"
+            f" {_m(c['channel_energy_J'], 3)} |"
             f" {_m(c['phantom_max_N'])} | {_m(c['s2m_msgs_per_s'], 0)} |"
             f" {_m(c['s2m_bytes_per_s'], 0)} | {_m(c['s2m_estimates_per_s'], 0)} |"
             f" {_m(c['m2s_msgs_per_s'], 0)} | {_m(c['m2s_bytes_per_s'], 0)} |"
