@@ -37,7 +37,12 @@ ROOT = Path(__file__).resolve().parents[1]
 PUBLISHED: dict[str, Any] = json.loads((ROOT / "docs" / "results.json").read_text())
 SEED = "1"
 #: the delay-sweep points regenerated here (MMT, seed 1): the issue's acceptance ends
-DELAY_POINTS = (("steel_plate", 1000.0), ("silicone_cube", 1000.0), ("steel_plate", 2000.0))
+DELAY_POINTS = (
+    ("steel_plate", 1000.0),
+    ("silicone_cube", 1000.0),
+    ("steel_plate", 2000.0),
+    ("foam_block", 500.0),  # its residual ran into millions of % before the P⁻¹ projection
+)
 
 
 def _published(fig: Figure) -> Any:
@@ -164,3 +169,17 @@ def test_every_published_figure_has_seeds_and_a_median() -> None:
         assert SEED in st["per_seed"], fig.key
         if fig.margin is not None:
             assert st["min"] <= st["median"] <= st["max"], fig.key
+
+
+def test_foam_mismatch_is_stable_and_reports_model_and_residual(
+    delay_points: dict[str, dict[str, Any]],
+) -> None:
+    """Issue 15, foam (outside both model families): stable with contact, the model chosen
+    and the residual reported (the residual's value is held by ``test_delay_figure``)."""
+    p = delay_points[delay_key("foam_block", 500.0)]
+    assert p["stable"] and p["contact_made"], p
+    assert (
+        p["models"]
+        == PUBLISHED["delay"][delay_key("foam_block", 500.0)]["models"]["per_seed"][SEED]
+    )
+    assert p["residual_pct"] is not None and p["residual_pct"] == p["nrmse_pct"], p
