@@ -18,16 +18,17 @@ Robustness (not in the paper):
   ``p_max`` it is scaled down to it (collapse of a blow-up, stays PSD); if its smallest
   diagonal falls below ``p_min`` that deficit is added to the diagonal (stays PSD and
   can never collapse to zero, so tracking is never lost for good).
-- θ is projected onto the box ``[theta_lo, theta_hi]`` after each update, in the metric
-  of P⁻¹ (:func:`project_box`): the coordinate furthest outside its bound (in units of its
-  std ``√P_ii``) is set onto the bound and the others move with it along P's column,
-  ``θ ← θ + P_{:,i} (b_i − θ_i) / P_ii`` (the minimiser of ``(θ − θ̂)ᵀ P⁻¹ (θ − θ̂)`` with
-  ``θ_i = b_i``: the constrained least-squares estimate for one active bound); then any
-  coordinate still outside is clipped. Clipping alone is wrong for correlated
-  parameters: HC's ln K and n are nearly collinear (``ln δx`` varies little within a
-  contact), so clipping n by Δn without moving ln K shifts the prediction by
-  ``Δn · ln δx`` log units (at n clipped from 4.8 to 3 and δx = 6 mm: e⁹ ≈ 8000× the
-  force; seen on the foam block under a 500 ms round trip).
+- θ is projected onto the box ``[theta_lo, theta_hi]`` after each update; with three
+  parameters (Hunt–Crossley) in the metric of P⁻¹ (:func:`project_box`; two-parameter
+  KV fits are clipped, see ``Sprls2._project``): the coordinate furthest outside its
+  bound (in units of its std ``√P_ii``) is set onto the bound and the others move with
+  it along P's column, ``θ ← θ + P_{:,i} (b_i − θ_i) / P_ii`` (the minimiser of
+  ``(θ − θ̂)ᵀ P⁻¹ (θ − θ̂)`` with ``θ_i = b_i``: the constrained least-squares estimate
+  for one active bound); then any coordinate still outside is clipped. Clipping alone
+  is wrong for correlated parameters: HC's ln K and n are nearly collinear (``ln δx``
+  varies little within a contact), so clipping n by Δn without moving ln K shifts the
+  prediction by ``Δn · ln δx`` log units (at n clipped from 4.8 to 3 and δx = 6 mm:
+  e⁹ ≈ 8000× the force; seen on the foam block under a 500 ms round trip).
 - A sample is *missing* for an axis when ``mask`` is False there: that axis keeps θ,
   P and the stored previous error unchanged (explicit "no sample").
 - Non-finite y or φ are treated as missing.
@@ -144,7 +145,9 @@ class BatchSprls:
             self.e_prev[axis] = 0.0
 
     def _project(self, th: FloatArray, P: FloatArray) -> FloatArray:
-        if np.all((th >= self.theta_lo) & (th <= self.theta_hi)) or not np.isfinite(th).all():
+        inside = np.all((th >= self.theta_lo) & (th <= self.theta_hi))
+        # two parameters (KV): plain clipping, as the scalar Sprls2 (reason there)
+        if inside or self.m < 3 or not np.isfinite(th).all():
             return np.clip(th, self.theta_lo, self.theta_hi)
         return np.array(
             project_box(th.tolist(), P.tolist(), self.theta_lo.tolist(), self.theta_hi.tolist())
@@ -284,12 +287,12 @@ class Sprls2:
         self.e_prev = 0.0
 
     def _project(self, t0: float, t1: float, a: float, b: float, c: float) -> tuple[float, float]:
-        if self.lo0 <= t0 <= self.hi0 and self.lo1 <= t1 <= self.hi1:
-            return t0, t1
-        if not (_isfinite(t0) and _isfinite(t1)):
-            return min(max(t0, self.lo0), self.hi0), min(max(t1, self.lo1), self.hi1)
-        r = project_box([t0, t1], [[a, b], [b, c]], [self.lo0, self.lo1], [self.hi0, self.hi1])
-        return r[0], r[1]
+        """Plain clipping for the two-parameter (Kelvin–Voigt) solver, not the P⁻¹-metric
+        projection of :func:`project_box`: KV's K and B are not collinear the way HC's ln K
+        and n are (δx and δẋ are different signals), and measured on the steel-plate press
+        (tests/test_teleoperator.py) the projection gave the same final θ but a worse
+        transient (NRMSE 1.03 % against 0.95 % clipped). ``a, b, c`` (P) are unused here."""
+        return min(max(t0, self.lo0), self.hi0), min(max(t1, self.lo1), self.hi1)
 
     def _bound(self, a: float, b: float, c: float) -> tuple[float, float, float]:
         dmax = a if a > c else c
