@@ -111,7 +111,16 @@ def test_stable_in_realtime_and_lockstep(runs: dict[str, Any]) -> None:
                 "against 0.40 s). Cause not found yet (issue 16)",
             ),
         ),
-        "force_error_ss_pct",
+        pytest.param(
+            "force_error_ss_pct",
+            marks=pytest.mark.xfail(
+                strict=False,
+                reason="not reliable: steel plate 4.05 % in realtime against 2.92 % in lockstep "
+                "in 1 of 3 clean-clone CI runs on a quiet machine (the others and the helper's "
+                "runs within 20 %, e.g. 2.88 vs 2.88 %); issue 16 reported 4.0 vs 2.9 % for "
+                "mmt demo. Cause not found yet (issue 16)",
+            ),
+        ),
     ],
 )
 def test_realtime_figures_within_20pct_of_lockstep(runs: dict[str, Any], figure: str) -> None:
