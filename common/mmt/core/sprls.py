@@ -20,7 +20,7 @@ Robustness (not in the paper):
   can never collapse to zero, so tracking is never lost for good).
 - θ is projected onto the box ``[theta_lo, theta_hi]`` after each update; with three
   parameters (Hunt–Crossley) in the metric of P⁻¹ (:func:`project_box`; two-parameter
-  KV fits are clipped, see ``Sprls2._project``): the coordinate furthest outside its
+  KV fits are clipped, see ``Sprls2.update``): the coordinate furthest outside its
   bound (in units of its std ``√P_ii``) is set onto the bound and the others move with
   it along P's column, ``θ ← θ + P_{:,i} (b_i − θ_i) / P_ii`` (the minimiser of
   ``(θ − θ̂)ᵀ P⁻¹ (θ − θ̂)`` with ``θ_i = b_i``: the constrained least-squares estimate
@@ -146,7 +146,7 @@ class BatchSprls:
 
     def _project(self, th: FloatArray, P: FloatArray) -> FloatArray:
         inside = np.all((th >= self.theta_lo) & (th <= self.theta_hi))
-        # two parameters (KV): plain clipping, as the scalar Sprls2 (reason there)
+        # two parameters (KV): plain clipping, as the scalar Sprls2.update (reason there)
         if inside or self.m < 3 or not np.isfinite(th).all():
             return np.clip(th, self.theta_lo, self.theta_hi)
         return np.array(
@@ -283,16 +283,9 @@ class Sprls2:
             return
         p01 = 0.5 * (float(pm[0, 1]) + float(pm[1, 0]))
         self.p00, self.p01, self.p11 = self._bound(float(pm[0, 0]), p01, float(pm[1, 1]))
-        self.t0, self.t1 = self._project(float(th[0]), float(th[1]), self.p00, self.p01, self.p11)
+        self.t0 = min(max(float(th[0]), self.lo0), self.hi0)  # clipped: see update()
+        self.t1 = min(max(float(th[1]), self.lo1), self.hi1)
         self.e_prev = 0.0
-
-    def _project(self, t0: float, t1: float, a: float, b: float, c: float) -> tuple[float, float]:
-        """Plain clipping for the two-parameter (Kelvin–Voigt) solver, not the P⁻¹-metric
-        projection of :func:`project_box`: KV's K and B are not collinear the way HC's ln K
-        and n are (δx and δẋ are different signals), and measured on the steel-plate press
-        (tests/test_teleoperator.py) the projection gave the same final θ but a worse
-        transient (NRMSE 1.03 % against 0.95 % clipped). ``a, b, c`` (P) are unused here."""
-        return min(max(t0, self.lo0), self.hi0), min(max(t1, self.lo1), self.hi1)
 
     def _bound(self, a: float, b: float, c: float) -> tuple[float, float, float]:
         dmax = a if a > c else c
@@ -331,7 +324,12 @@ class Sprls2:
                 a += pert
                 c += pert
         a, b, c = self._bound(a, b, c)
-        n0, n1 = self._project(n0, n1, a, b, c)
+        # plain clipping, not the P⁻¹-metric projection of :func:`project_box`: KV's K and B
+        # are not collinear the way HC's ln K and n are (δx and δẋ are different signals),
+        # and on the steel-plate press (tests/test_teleoperator.py) the projection gave the
+        # same final θ but a worse transient (NRMSE 1.03 % against 0.95 % clipped)
+        n0 = min(max(n0, self.lo0), self.hi0)
+        n1 = min(max(n1, self.lo1), self.hi1)
         if not (
             _isfinite(e)
             and _isfinite(n0)
