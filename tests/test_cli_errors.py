@@ -44,6 +44,12 @@ BAD_FILES = [
     ("unknown_controller", 'controller = "pid"', "", ["controller"]),
     ("nested_unknown", "", "[link.m2s]\nlatency = 3", ["link.m2s.latency", "unknown key"]),
     ("toml_syntax", "name2 = ", "", ["not valid toml"]),
+    (
+        "guard_shorter_than_ve",
+        "",
+        "[slave_guard]\nlift_hold_s = 0.2",
+        ["slave_guard.lift_hold_s", "master.virtual_env.keep_s"],
+    ),
 ]
 
 BAD_ARGS = [

@@ -192,6 +192,14 @@ class ScenarioConfig:
             )
         if self.seed < 0:
             raise ConfigError(f"seed: must be >= 0, got {self.seed}")
+        # the slave's latch must outlast the master's kept model (contact_guard G8): a
+        # shorter hold lets the slave follow a handle that still feels a released surface
+        keep_s = self.master.virtual_env.keep_s
+        if self.slave_guard.lift_hold_s < keep_s:
+            raise ConfigError(
+                f"slave_guard.lift_hold_s: must be >= master.virtual_env.keep_s ({keep_s}),"
+                f" got {self.slave_guard.lift_hold_s}"
+            )
 
     @property
     def run_duration_s(self) -> float:
