@@ -416,8 +416,11 @@ def run_kill_case(case: Case, out: Path) -> Figures:
     survivor = "master" if victim == "slave" else "slave"
     out.mkdir(parents=True, exist_ok=True)
     scn = out / f"{case.name}.toml"
-    # long enough for the restarted process to re-join: Zenoh re-connects with back-off (≤ 4 s)
-    scn.write_text(scenario_toml(case.name, hold_s=8.0))
+    # long enough for the restarted process to re-join before the survivor's script ends:
+    # its start-up (imports, models) took 1.3-3.6 s at load 1-5 and once 6.8 s at load 4-7,
+    # after which it found the slave's session already closed (hold 8 s: the survivor ended
+    # 7.5 s after the kill; 4 of 16 kill_master runs at load 4-12 missed it so)
+    scn.write_text(scenario_toml(case.name, hold_s=12.0))
     port, session = free_tcp_port(), f"fm-{os.getpid()}-{case.name}"
     first, second = out / "first", out / "restarted"
     with _procs() as procs:
