@@ -34,7 +34,6 @@ sweep), with the ground truth of the run's own telemetry.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -44,6 +43,7 @@ import pytest
 
 from mmt.scenarios.registry import resolve_scenario
 from mmt.scenarios.sweep import SweepPoint, plan_points, run_point
+from tests._sweep_slice import delay_sweep_slice
 
 pytestmark = pytest.mark.slow
 
@@ -65,9 +65,9 @@ def _point(controller: str, rt_ms: float, seed: int) -> SweepPoint:
     planned from the full grid at that round trip (``mmt sweep delay_sweep --full-grid``
     with ``round_trip_delays_ms`` set to it)."""
     scn = resolve_scenario("delay_sweep")
+    assert scn.sweep is not None
     if rt_ms not in scn.sweep.round_trip_delays_ms:
-        grid = dataclasses.replace(scn.sweep.full_grid(), round_trip_delays_ms=(rt_ms,))
-        scn = dataclasses.replace(scn, sweep=grid)
+        scn = delay_sweep_slice(round_trip_delays_ms=(rt_ms,))
     pts = [
         p
         for p in plan_points(scn)

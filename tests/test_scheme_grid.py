@@ -18,16 +18,15 @@ tests/test_passivity_schemes.py, mmt below).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from mmt.scenarios.registry import resolve_scenario
 from mmt.scenarios.sweep import run_sweep
 from tests._runs import LockstepRuns
+from tests._sweep_slice import delay_sweep_slice
 from tests.test_passivity_schemes import ENERGY_TOL_J
 
 pytestmark = pytest.mark.slow
@@ -43,16 +42,10 @@ SEED = 2
 @pytest.fixture(scope="module")
 def grid(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("scheme_grid") / "delay_sweep"
-    scn = resolve_scenario("delay_sweep")
-    assert scn.sweep is not None
-    g = dataclasses.replace(
-        scn.sweep.full_grid(),
-        scripts=tuple(s for s in scn.sweep.scripts if s.name in SCRIPTS),
-        controllers=CONTROLLERS,
-        round_trip_delays_ms=RTTS,
-        seeds=(SEED,),
+    scn = delay_sweep_slice(
+        scripts=SCRIPTS, controllers=CONTROLLERS, round_trip_delays_ms=RTTS, seeds=(SEED,)
     )
-    res = run_sweep(dataclasses.replace(scn, sweep=g), out, jobs=2, rerun=["off"])
+    res = run_sweep(scn, out, jobs=2, rerun=["off"])
     print(f"\nscheme grid: {len(res['points'])} points, {res['wall_s']:.1f} s wall")
     print("| script | controller | rtt ms | stable | energy J | perceived K % | force err % |")
     for p in res["points"]:

@@ -19,6 +19,7 @@ import pytest
 
 from mmt.scenarios.registry import resolve_scenario
 from mmt.scenarios.sweep import run_sweep, stability_limit_ms
+from tests._sweep_slice import delay_sweep_slice
 
 pytestmark = pytest.mark.slow
 
@@ -26,19 +27,16 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("sweep") / "delay_sweep"
-    scn = resolve_scenario("delay_sweep")
-    assert scn.sweep is not None
     # the suite's slice of the default grid (the whole grid, 3 objects x every scheme x
     # 3 seeds, is benchmarks/bench_sweep.py): the cube, both original schemes, the issue-6
     # delays, one seed
-    grid = dataclasses.replace(
-        scn.sweep.full_grid(),  # both controllers at every round trip of the slice
-        scripts=tuple(s for s in scn.sweep.scripts if s.name == "silicone_cube"),
+    scn = delay_sweep_slice(
+        scripts=("silicone_cube",),
         controllers=("mmt", "admittance_ff"),
         round_trip_delays_ms=(0.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0),
         seeds=(8,),
     )
-    res = run_sweep(dataclasses.replace(scn, sweep=grid), out, jobs=2, rerun=["off"])
+    res = run_sweep(scn, out, jobs=2, rerun=["off"])
     assert (out / "sweep.json").is_file() and (out / "sweep.md").is_file()
     assert (out / "sweep.png").is_file()
     assert json.loads((out / "sweep.json").read_text())["points"] == res["points"]
