@@ -25,8 +25,9 @@ def test_realtime_holds_1khz_for_60_s_and_measures_its_delay(tmp_path: Path) -> 
         # absolute deadlines: a stall is caught up, so the mean rate stays 1 kHz
         assert rt["mean_rate_hz"] == pytest.approx(1000.0, rel=0.005), (role, rt)
         assert isinstance(rt["late_ticks"], int) and isinstance(rt["bare_loop_late_ticks"], int)
+        assert rt["bare_loop"] == "beside the run", (role, rt)
     md = (tmp_path / "rt" / "report.md").read_text()
-    assert "bare sleep loop" in md
+    assert "a bare loop beside the run, same duration" in md
     # actual vs configured delay, one host (common clock): within ±1 ms (median)
     assert rep["delay_measured_ms"]["m2s"] == pytest.approx(10.0, abs=1.0)
     assert rep["delay_measured_ms"]["s2m"] == pytest.approx(10.0, abs=1.0)

@@ -5,9 +5,10 @@ One realtime and one lockstep run of ``paper_session`` (the scenario ``mmt demo`
 shared by the tests of this module. Every bound compares with something measured in the same
 run, never with a figure of another machine:
 
-- late ticks of each node ≤ 1 % of its ticks and ≤ 3× a bare sleep loop the node measured
-  right after its run (in the same process, same settings; a bare loop with 0 late ticks
-  counts as 1, a ratio of counts needs a base);
+- late ticks of each node ≤ 1 % of its ticks and ≤ 3× a bare loop run beside the node for
+  its whole tick loop (``mmt.runtime.bare_probe``: its own process, the node's settings and
+  pacing, the same stretch of time; a bare loop with 0 late ticks counts as 1, a ratio of
+  counts needs a base);
 - each node's tick compute p99 ≤ 2× the median of the same node tick run standalone in this
   test process (``mmt.scenarios.doctor.node_work``, the ticks of ``bench_viz_nodes.py``);
 - the contact verdict ``stable`` is True in both runs, and per contact NRMSE, convergence time
@@ -60,17 +61,18 @@ def test_late_ticks_at_most_1pct(runs: dict[str, Any], role: str) -> None:
 
 @pytest.mark.xfail(
     strict=False,
-    reason="not reliably met on this shared 2-core machine (15 500 ticks, PM QoS request held, "
-    "2026-12-15, load 3-10): slave met in 4 of 5 runs, master in 3 of 5; the failing run "
-    "slave 81 late against a bare loop's 20, master 36 against 0. Before the PM QoS request: "
-    "slave 81 vs 8, master 28 vs 4 at load 11-14. The late ticks of the two nodes fall on "
-    "the same ticks, often a multiple of 100 ms apart, in bursts of a few ms, with normal "
-    "tick compute before them; the cause is not found yet (issue 16)",
+    reason="not reliably met on this shared 2-core machine: with the bare loop beside the run "
+    "(2026-12-15, 15 500 ticks, load 8.7-9.6, helpers' jobs running) slave within 3x in 4 of 5 "
+    "runs (138/56, 19/30, 67/63, 102/26, 59/42), master in 4 of 5 (129/51, 61/26, 84/29, "
+    "35/10, 61/26); before, measured after the run, slave 4 of 5, master 3 of 5 (36 against "
+    "0). The nodes' late ticks come in the machine's stalls (the bare loop sees 10-63 of "
+    "them) and a little more: a node's work delays its catch-up (issue 16)",
 )
 @pytest.mark.parametrize("role", ["slave", "master"])
 def test_late_ticks_at_most_3x_a_bare_loop(runs: dict[str, Any], role: str) -> None:
     rt = runs["realtime"]["realtime"][role]
     late, bare = rt["late_ticks"], rt["bare_loop_late_ticks"]
+    assert rt["bare_loop"] == "beside the run", rt
     assert late <= 3 * max(bare, 1), (role, rt)
 
 

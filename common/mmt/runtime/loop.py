@@ -38,6 +38,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from mmt.core.errors import ConfigError, LinkError
+from mmt.runtime.bare_probe import BareProbe, ProbeWindow
 from mmt.runtime.clock import RealtimeClock, measure_bare_loop
 from mmt.runtime.rt_tuning import IdleGC, tune_process, wait_notice, wait_yield_s
 from mmt.runtime.telemetry import TelemetryStore
@@ -194,6 +195,15 @@ def run_loop(
     loop0: float | None = None
     cpu0 = 0.0
     rt: RealtimeClock | None = None
+    loop_end: float | None = None
+    # the bare loop beside the ticks (mmt.runtime.bare_probe), started before the
+    # handshake so that its start-up is over when the first tick comes
+    probe: BareProbe | None = None
+    if clock == "realtime" and measure_bare:
+        try:
+            probe = BareProbe(role, dt_s)
+        except OSError as err:
+            _say(role, f"no bare loop beside the run ({err.strerror}): measured after it")
     was_up = False
     rejoins = 0
     gone_said = False
@@ -305,7 +315,8 @@ def run_loop(
         writer.close()
         result.wall_s = time.monotonic() - wall0
         if loop0 is not None:
-            result.loop_s = time.monotonic() - loop0
+            loop_end = time.monotonic()
+            result.loop_s = loop_end - loop0
             result.extra["loop_cpu_s"] = time.process_time() - cpu0
         result.sim_s = result.ticks * dt_s
         if rt is not None:
@@ -348,12 +359,23 @@ def run_loop(
             print(f"[{role}] could not write telemetry: {err}", file=sys.stderr)
         if on_finish is not None:
             on_finish(result)
-        if rt is not None and measure_bare and result.outcome == "completed":
-            # the same pacing with no work, right after the run: this machine's own stalls
+        window: ProbeWindow | None = None
+        if probe is not None:
+            window = probe.stop(loop0 or 0.0, loop_end or 0.0)
+        bare_late = None if window is None else window.scaled_to(result.loop_s)
+        if bare_late is not None and window is not None:
+            # the same pacing with no work, at the same time as the ticks: the stalls
+            # this machine inflicted on any loop during this run (module bare_probe)
+            result.bare_loop_late_ticks = bare_late
+            result.extra["bare_loop_measured_s"] = window.covered_s
+            result.extra["bare_loop"] = "beside the run"
+        elif rt is not None and measure_bare and result.outcome == "completed":
+            # no probe: the same pacing with no work, right after the run
             bare = measure_bare_loop(min(5.0, max(1.0, result.wall_s / 4)), dt_s)
             scale = result.wall_s / max(bare.duration_s, 1e-9)
             result.bare_loop_late_ticks = round(bare.late_ticks * scale)
             result.extra["bare_loop_measured_s"] = bare.duration_s
+            result.extra["bare_loop"] = "after the run"
         (run_dir / f"node_{role}.json").write_text(
             json.dumps(_as_jsonable(result), indent=2, sort_keys=True)
         )

@@ -190,8 +190,8 @@ def _markdown(rep: dict[str, Any]) -> str:
             lines.insert(
                 -1,
                 f"- realtime {role}: mean rate {_fmt(rt['mean_rate_hz'], 1)} Hz, late ticks "
-                f"{rt['late_ticks']} (a bare sleep loop here, same duration: "
-                f"{rt['bare_loop_late_ticks']}); tick compute median "
+                f"{rt['late_ticks']} (a bare loop {rt.get('bare_loop') or 'here'}, same "
+                f"duration: {rt['bare_loop_late_ticks']}); tick compute median "
                 f"{_fmt(rt.get('compute_p50_us'), 0)} µs, "
                 f"p99 {_fmt(rt.get('compute_p99_us'), 0)} µs",
             )
@@ -357,6 +357,7 @@ def write_report(
                 "mean_rate_hz": node.get("mean_rate_hz"),
                 "late_ticks": node.get("late_ticks"),
                 "bare_loop_late_ticks": node.get("bare_loop_late_ticks"),
+                "bare_loop": (node.get("extra") or {}).get("bare_loop"),
                 "ticks": node.get("ticks"),
                 "compute_p50_us": (node.get("extra") or {}).get("compute_p50_us"),
                 "compute_p99_us": (node.get("extra") or {}).get("compute_p99_us"),
