@@ -130,7 +130,11 @@ ACCEPTANCE: dict[tuple[str, float, str], float] = {
         for sc in ("steel_plate", "silicone_cube")
     },
 }
-#: measured out of bounds today (seed 1): none.
+#: measured out of bounds today (seed 1): the cube's convergence vs truth at 1000 ms,
+#: 1.05 s (median 0.50 s): since it counts the contact time from the object's first touch
+#: (mmt.scenarios.evaluation), seed 1's first tap of the cube (0.14 s, an HC estimate the
+#: re-touch restarts: R1 resumes KV only) counts before the 0.91 s the re-touch needs to
+#: bring n within 0.03 (it read 0.91 s from the re-touch).
 #: Before the delay work (README, "What the
 #: delay table shows against issue 15's acceptance") these were: steel 1000 ms force error
 #: 5.30 %, peak / steady 4.99, NRMSE vs truth 1.99 %, convergence 2.38 s, |K err| 3.9 %;
@@ -139,7 +143,7 @@ ACCEPTANCE: dict[tuple[str, float, str], float] = {
 #: (1.47 / 1.92 % seeds 2 / 3: the slave's chatter on the plate while the master rendered
 #: 0 N, mmt.slave.contact_guard G5-G8). A figure that drifts out of its bound goes back in
 #: here (a strict expected failure) with its measured cause.
-MISSED_TODAY: set[tuple[str, float, str]] = set()
+MISSED_TODAY = {("silicone_cube", 1000.0, "convergence_truth_s")}
 
 
 def _bounded_cases(
@@ -214,11 +218,19 @@ def _median_acceptance() -> dict[tuple[str, float, str], float]:
 
 
 MEDIAN_ACCEPTANCE = _median_acceptance()
-#: published medians out of bounds (docs/results.json, seeds 1-3): the steel plate's
-#: contact force peak over steady at 0 ms, 1.212 [1.193-1.224] (seed 1 meets it, seeds 2
-#: and 3 do not; 1.21 in each of the day's tables, before and after the estimator's R1/E3
-#: and the guard's G5-G8; not analysed yet)
-MEDIAN_MISSED = {("steel_plate", 0.0, "peak_over_steady")}
+#: published medians out of bounds (docs/results.json, seeds 1-3): the silicone cube's
+#: contact force peak over steady at 1000 ms, 1.206 [1.192-1.214] (seed 1 meets it). It
+#: read 1.17 while the steady force was the steady window's mean, which counted the
+#: overshoot's decay (9.2 -> 8.1 N over the window's first second) as steady; over the
+#: force the operator settles on (the window's last 0.5 s, 8.0 N; mmt.scenarios.evaluation
+#: SETTLED_S) it is 1.21: the master's rendered force overshoots its settled 8.0 N to
+#: 9.06 N (seed 2; the first model reached it 0.5 s after the slave's first tap, the handle
+#: 25 mm below the cube's surface) and the slave presses 0.3 N above it at the same pose
+#: (HC K 5.7 % low). Not fixed, the slow decay of the master's overshoot not analysed. The
+#: steel plate at 0 ms was here (1.212 [1.193-1.224]) for the same measure: a force still
+#: closing in on the hold's 10 N, never overshooting, read against the window's mean
+#: (8.8 N, the settled force 9.5 N); now 1.120 [1.109-1.132].
+MEDIAN_MISSED = {("silicone_cube", 1000.0, "peak_over_steady")}
 
 
 @pytest.mark.parametrize(

@@ -14,11 +14,20 @@ Definitions (also in scenarios/README.md):
   series and unmeasured: KV ``K k_r/(K + k_r)`` (exact); HC the power law fitted to
   ``δ = (f/K)^(1/n) + f/k_r`` over 5–100 % of the contact's peak true force
   (:func:`mmt.core.models.hc_series_equivalent`). ``estimate_error``: K in %, n absolute.
-- **Convergence time vs truth** (``convergence_truth_s``): time after onset from which the
-  selected model's parameters stay within tolerance of the *series truth*: KV K within
-  5 %; HC n within 0.03 (HC K trades off against n along the data's force range and is
-  judged through the NRMSE vs truth instead). None without a truth (foam) or when the
-  model chosen is not the material's law. **Convergence vs end** (``convergence_s``, the
+- **Convergence time vs truth** (``convergence_truth_s``): contact time after the object's
+  first touch from which the selected model's parameters stay within tolerance of the
+  *series truth*: KV K within 5 %; HC n within 0.03 (HC K trades off against n along the
+  data's force range and is judged through the NRMSE vs truth instead). None without a
+  truth (foam) or when the model chosen is not the material's law. The first touch
+  (``t_first_touch_s``) is the segment's onset, or the first tick on the same object
+  after the previous segment where touches shorter than a segment came first; their
+  ticks in contact count, the free space between them does not (it teaches the
+  estimator nothing). Not from the segment's onset alone: the estimator carries a KV
+  estimate over a lift-off (``mmt.core.estimator`` R1), and at 100 ms round trip the
+  plate's first touch (impact, hold, back-off: 0.26 s) is no segment; the segment starts
+  at the re-touch with the estimate learned before it and read 0.00 s, a convergence it
+  never saw (0.15-0.18 s of contact from the first touch, seeds 1-3).
+  **Convergence vs end** (``convergence_s``, the
   old definition): from when K (and n for HC) stays within 5 % of its end-of-contact value
   (:func:`mmt.core.metrics`); it says the estimate stopped moving, not that it is right.
 - **A-priori NRMSE** (``nrmse_prior_pct``, ``nrmse_prior_truth_pct``): the NRMSE of the
@@ -58,9 +67,15 @@ Definitions (also in scenarios/README.md):
   truth (README, "MMT under delay"). Slower contacts have no impact window.
 - **Onset force peak**: the largest |measured force| in the first 0.5 s of contact.
   **Force peak** over the contact after the impact window, and **peak over steady**:
-  that peak over the mean |measured force| of the steady window (an overshoot of the
-  slave past what the operator settles on, e.g. while a model learned under delay is
-  still too soft).
+  that peak over the *steady force* ``steady_force_N``, the mean |measured force| over
+  the last ``SETTLED_S`` (0.5 s) of the force error's steady window (an overshoot of
+  the slave past what the operator settles on, e.g. while a model learned under delay
+  is still too soft). The force the operator settles on is the window's end: it starts
+  ``settle`` into the hold, where the hand may still be closing in on its force target
+  (at 0 ms round trip on the steel plate, 7 of 10 N), and the mean over the whole window
+  counted that approach as a lower steady force (peak / steady 1.19-1.22 for a force that
+  never overshot, its peak the tremor ripple on the settled force), and an overshoot
+  still decaying inside the window as a higher one (the cube at 1000 ms: 1.17 for 1.21).
 - **Position error**: |p_master(t) − p_slave_tip(t + d_m2s)| over the whole run
   (the slave tracks the pose the master sent ``d_m2s`` earlier). **Settled**: the same
   over the settled hold rows only (``settle`` into each hold, as for the force error).
@@ -203,6 +218,14 @@ def _longest_true_run(flags: NDArray[np.bool_]) -> tuple[int, int]:
 
 MIN_STEADY_S = 0.2
 """Steady windows shorter than this give no force error, overshoot ratio or own stability."""
+SETTLED_S = 0.5
+"""The steady force of peak over steady: the mean |measured force| over the last this of
+the steady window (all of it if shorter), the force the operator settled on (module doc).
+The window's mean is not: at 0 ms round trip the window starts 0.3 s into the hold, while
+the simulated hand's force regulation on the steel plate (τ ≈ 0.55 s through its
+300 N/m, 60 N·s/m) is still at 7 of its 10 N, and the mean of that ramp (8.8 N) sat 0.7 N
+below the 9.5 N the force settles at by the hold's end. 0.5 s spans 4-6 periods of the
+8-12 Hz tremor, which the mean averages out."""
 
 IMPACT_SPEED_M_PER_S = 0.05
 """A contact that starts at this approach speed or faster starts with an impact (module
@@ -407,6 +430,8 @@ def evaluate_run(
         )
 
     contacts: list[dict[str, Any]] = []
+    obj_col = np.asarray(slave["contact_object"][:n], dtype=np.int64)
+    prev_stop = 0
     for seg in object_contact_segments(slave["contact_object"][:n], f_true, dt_s):
         a, s0, s1 = seg.axis, seg.start, seg.stop
         t = np.asarray(slave["t_s"][s0:s1], dtype=np.float64)
@@ -415,21 +440,30 @@ def evaluate_run(
         _e0, e1 = _longest_true_run(np.asarray(slave["est_contact"][s0:s1, a], dtype=bool))
         last = s0 + max(e1 - 1, 0)
         model_code = int(slave["est_model"][last, a])
-        th_kv = np.asarray(slave["est_theta_kv"][s0 : last + 1, a], dtype=np.float64)
-        th_hc = np.asarray(slave["est_theta_hc"][s0 : last + 1, a], dtype=np.float64)
+        # the object's first touch since the previous segment (module doc: convergence)
+        touch = np.flatnonzero(obj_col[prev_stop:s0] == seg.object_index)
+        c0 = prev_stop + int(touch[0]) if touch.size else s0
+        prev_stop, pre = s1, s0 - c0
+        th_kv = np.asarray(slave["est_theta_kv"][c0 : last + 1, a], dtype=np.float64)
+        th_hc = np.asarray(slave["est_theta_hc"][c0 : last + 1, a], dtype=np.float64)
         est = _theta_to_params(model_code, th_kv[-1], th_hc[-1])
         if model_code == MODEL_HC:
             k_traj = np.exp(np.clip(th_hc[:, 0], -50.0, 50.0))
             trajs = [k_traj, th_hc[:, 2]]
         else:
             trajs = [th_kv[:, 0]]
-        conv = convergence_time_s(t[: last + 1 - s0], np.stack(trajs, axis=1), float(t[0]), 0.05)
+        seg_trajs = np.stack(trajs, axis=1)[pre:]
+        conv = convergence_time_s(t[: last + 1 - s0], seg_trajs, float(t[0]), 0.05)
         info = objects[seg.object_index] if seg.object_index < len(objects) else {}
         truth_series = _truth_series(info.get("truth", {}), np.abs(f_true[s0:s1, a]))
-        k_all = trajs[0]
+        # the clock of convergence vs truth: the segment's rows, and before them only the
+        # rows that touch the object (free space teaches the estimator nothing)
+        live = np.ones(last + 1 - c0, dtype=bool)
+        live[:pre] = obj_col[c0:s0] == seg.object_index
+        clock = (np.cumsum(live) - 1) * dt_s
         conv_truth = _convergence_truth_s(
-            t[: last + 1 - s0], model_code, info.get("truth", {}).get("law"), k_all,
-            trajs[1] if len(trajs) > 1 else None, truth_series, float(t[0]),
+            clock, model_code, info.get("truth", {}).get("law"), trajs[0],
+            trajs[1] if len(trajs) > 1 else None, truth_series, 0.0,
         )  # fmt: skip
         # the fidelity figures start after an impact (module doc); s_f = s0 without one
         n_imp = impact_rows(np.asarray(slave["p_tip_m"][:n]), f_true, seg, dt_s)
@@ -471,7 +505,8 @@ def evaluate_run(
         peak = float(np.max(np.abs(f_meas[s_f:s1, a])))
         impact_peak = float(np.max(np.abs(f_meas[s0:s_f, a]))) if n_imp else None
         steady = rows.size >= min_rows
-        steady_mean = float(np.mean(np.abs(f_meas[rows, a]))) if steady else math.nan
+        settled_rows = rows[-round(SETTLED_S / dt_s) :]  # the window's last SETTLED_S
+        steady_force = float(np.mean(np.abs(f_meas[settled_rows, a]))) if steady else math.nan
         stab_rows = rows if steady else np.arange(s0, s1)
         stab = stab_of(stab_rows, a)
         contacts.append(
@@ -495,10 +530,12 @@ def evaluate_run(
                 "impact_peak_N": impact_peak,
                 "impact_s": n_imp * dt_s,
                 "force_peak_N": peak,
-                "peak_over_steady": _finite_or_none(peak / steady_mean)
-                if steady_mean > 0
+                "steady_force_N": _finite_or_none(steady_force),
+                "peak_over_steady": _finite_or_none(peak / steady_force)
+                if steady_force > 0
                 else None,
                 "t_onset_s": float(t[0]),
+                "t_first_touch_s": float(slave["t_s"][c0]),
                 "t_end_s": float(t[-1]),
                 "oscillation_N": float(stab.max_amplitude_N),
                 "chatter_transitions": int(stab.max_transitions_in_window),
