@@ -224,9 +224,11 @@ MEDIAN_ACCEPTANCE = _median_acceptance()
 #: overshoot's decay (9.2 -> 8.1 N over the window's first second) as steady; over the
 #: force the operator settles on (the window's last 0.5 s, 8.0 N; mmt.scenarios.evaluation
 #: SETTLED_S) it is 1.21: the master's rendered force overshoots its settled 8.0 N to
-#: 9.06 N (seed 2; the first model reached it 0.5 s after the slave's first tap, the handle
-#: 25 mm below the cube's surface) and the slave presses 0.3 N above it at the same pose
-#: (HC K 5.7 % low). Not fixed, the slow decay of the master's overshoot not analysed. The
+#: 9.05 N (seed 2) while its shifted surface moves out from 26 mm below the cube's surface
+#: at V4's minimum rate, 15 mm/s (mmt.master.virtual_env), carrying the handle: the hand
+#: follows it only with a force error w / k_f (1.5 N at k_f = 0.01 m/(N s)), 0.9-1.05 N in
+#: the 1.1 s it moves (11-13 %, above the JND V4 means to stay near); the slave presses
+#: 0.3 N above the rendered force at the same pose (HC K 5.7 % low). Not fixed. The
 #: steel plate at 0 ms was here (1.212 [1.193-1.224]) for the same measure: a force still
 #: closing in on the hold's 10 N, never overshooting, read against the window's mean
 #: (8.8 N, the settled force 9.5 N); now 1.120 [1.109-1.132].
