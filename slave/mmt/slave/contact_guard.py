@@ -220,6 +220,7 @@ class ContactGuard:
         # scalar indexing costs more than the logic), converted once the first axis needs them
         contact_l: list[bool] = [bool(c) for c in np.asarray(contact).tolist()]
         dir_l: list[int] = [int(x) for x in np.asarray(direction).tolist()]
+        model_l: list[bool] = [bool(x) for x in np.asarray(master_has_model).tolist()]
         vals: tuple[Any, ...] | None = None
         out_l: list[float] = out.tolist()
         lifted_l = [False, False, False]
@@ -232,7 +233,7 @@ class ContactGuard:
                     # keeps inside it
                     d = self.direction[i]
                     lifted_l[i] = True
-                    if bool(np.asarray(master_has_model).tolist()[i]):
+                    if model_l[i]:
                         self._lift_k[i] = -1
                     elif self._lift_k[i] < 0:
                         self._lift_k[i] = k  # the master marked the model kept from here
@@ -245,16 +246,13 @@ class ContactGuard:
                 self.k_on[i] = k
                 self.direction[i] = d
                 # (without the rendered force no JND to hold a re-touch to: as before)
-                self._retouch[i] = f_rendered_N is not None and bool(
-                    np.asarray(master_has_model).tolist()[i]
-                )
+                self._retouch[i] = f_rendered_N is not None and model_l[i]
             if not self.active[i]:
                 continue
             if vals is None:
                 vals = (
                     [float(x) for x in np.asarray(f_meas_N).tolist()],
                     [float(x) for x in np.asarray(p_tip_m).tolist()],
-                    [bool(x) for x in np.asarray(master_has_model).tolist()],
                     None
                     if confirmed is None
                     else [bool(x) for x in np.asarray(confirmed).tolist()],
@@ -265,7 +263,7 @@ class ContactGuard:
                     if f_rendered_N is None
                     else [float(x) for x in np.asarray(f_rendered_N).tolist()],
                 )
-            f_l, tip_l, model_l, conf_l, pen_l, f_r_l = vals
+            f_l, tip_l, conf_l, pen_l, f_r_l = vals
             # a tentative contact (not yet confirmed) is held from a lower force
             tentative = conf_l is not None and not conf_l[i]
             f_latch = cfg.tentative_force_N if tentative else cfg.force_N
