@@ -274,8 +274,9 @@ def test_kv_origin_refits_ignore_unsettled_samples_of_a_chattering_onset(seed: i
     """Module doc 5. (eq. E3): an onset that chatters (15 Hz lift-offs shorter than the
     release time, so one contact) for 0.35 s, then a press. Refitted on settled samples
     only, K stays within 5 % of the truth from 0.6 s on and the origin ends within 1 µm;
-    on every sample (``fit_continuity_s = 0``, the behaviour before) the lift-offs bias
-    the origin up and K low, beyond 5 % until after 0.75 s."""
+    on every sample (``fit_continuity_s = 0``, the behaviour before; with the law's
+    regressors only, ``origin_refit_receding_damping = False``, as then) the lift-offs
+    bias the origin up and K low, beyond 5 % until after 0.75 s."""
     t, p, f = _kv_stream(seed, [0, 0.05, 0.4, 1.5], [-1e-4, 2e-5, 2e-5, 5e-4], 1.5)
     t_osc = (t > 0.05) & (t < 0.4)
     p = p - np.where(t_osc, 6e-5 * np.sin(2 * np.pi * 15 * t), 0.0)
@@ -284,7 +285,8 @@ def test_kv_origin_refits_ignore_unsettled_samples_of_a_chattering_onset(seed: i
         kv_force_N(_BOUNCE_O - p, np.gradient(_BOUNCE_O - p, 0.001), _BOUNCE_K, _BOUNCE_B),
         f,
     )
-    for cfg, ok in ((EstimatorConfig(), True), (EstimatorConfig(fit_continuity_s=0.0), False)):
+    before = EstimatorConfig(fit_continuity_s=0.0, origin_refit_receding_damping=False)
+    for cfg, ok in ((EstimatorConfig(), True), (before, False)):
         k, contact, origin = _k_trace(p, f, cfg)
         late = (t >= 0.6) & contact
         within = bool(np.all(np.abs(k[late] / _BOUNCE_K - 1.0) <= 0.05))
@@ -473,6 +475,7 @@ _REFERENCE_ALGORITHM: dict[str, Any] = {
     "resume_window_s": 0.0,
     "fit_continuity_s": 0.0,
     "origin_refit_on_fall": False,
+    "origin_refit_receding_damping": False,
 }
 
 
@@ -671,3 +674,42 @@ def test_kv_refits_when_the_force_falls_after_a_static_hold(seed: int) -> None:
         errs.append(float(np.sqrt(np.mean((tr.f_pred_N[back_off, 0] - f_true[back_off]) ** 2))))
     assert errs[0] < 0.6, errs
     assert errs[1] > 0.9, errs
+
+
+def _tap_stream(seed: int, two_sided: bool) -> tuple[F, F, F]:
+    """A 1-axis KV touch (K 20 kN/m, origin 0.2 m) that taps at 0.2-2.9 N, 11 Hz, from
+    0.1 to 0.7 s, then presses to 10 N by 1.6 s (σ_f = 0.05 N, σ_p = 2 µm); damping
+    30 N·s/m both ways (a tool mount's damper, ``two_sided``) or eq. (1)'s one way."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 1.6, 0.001)
+    taps = (t > 0.1) & (t < 0.7)
+    pen = np.interp(t, [0, 0.05, 0.1, 0.7, 1.6], [-1e-4, -1e-4, 7.75e-5, 7.75e-5, 5e-4])
+    pen = pen + np.where(taps, 6.75e-5 * np.sin(2 * np.pi * 11.0 * (t - 0.1)), 0.0)
+    rate = np.gradient(pen, 0.001)
+    damp = _BOUNCE_B * (rate if two_sided else np.maximum(rate, 0.0))
+    f = np.where(pen > 0.0, np.maximum(_BOUNCE_K * pen + damp, 0.0), 0.0)
+    f = f + rng.normal(0.0, 0.05, t.size)
+    p = _BOUNCE_O - pen + rng.normal(0.0, 2e-6, t.size)
+    return t, p, f
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_kv_origin_refit_on_taps_with_damping_both_ways(seed: int) -> None:
+    """Module doc 5. (eq. E5): a touch that taps the surface (the steel plate's hand-over
+    after the first touch) through a damper that acts both ways. With the receding
+    samples' own damping term the refitted origin stays within 2 µm of the truth over
+    the taps; with the law's regressors only (``origin_refit_receding_damping = False``,
+    the behaviour before) the receding samples' missing force went into the intercept:
+    the origin 3.3-4.8 µm deep (seeds 1-8). On eq. (1)'s own data (one-way damping) the
+    extra term costs little: within 2 µm either way."""
+
+    def origin_err_um(two_sided: bool, cfg: EstimatorConfig) -> float:
+        t, p, f = _tap_stream(seed, two_sided)
+        o = HybridEstimator(cfg, n_axes=1).update_many(p[:, None], f[:, None]).origin_m[:, 0]
+        return float(np.max(np.abs(o[(t >= 0.3) & (t < 0.7)] - _BOUNCE_O))) * 1e6
+
+    before = EstimatorConfig(origin_refit_receding_damping=False)
+    assert origin_err_um(True, EstimatorConfig()) <= 2.0
+    assert origin_err_um(True, before) > 3.0
+    assert origin_err_um(False, EstimatorConfig()) <= 2.0
+    assert origin_err_um(False, before) <= 2.0

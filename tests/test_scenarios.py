@@ -118,6 +118,39 @@ def test_controller_comparison_shows_what_the_paper_found(lockstep_runs: Lockste
     assert holds["admittance_ff"] == {"steel_plate": False, "silicone_cube": True}
 
 
+#: Issue 13's acceptance: "the existing fidelity figures do not get worse". The figures
+#: measured before the persistence test's confirmation (docs/phantom_baseline.md, "After
+#: the fix, and the fidelity cost of the confirmation", row "before"), as ``report.md``
+#: prints them (2 decimals): NRMSE %, NRMSE vs truth %, convergence s (vs end), force
+#: error ss %, peak / steady.
+_BEFORE_CONFIRMATION: dict[tuple[str, str], tuple[float, float, float, float, float]] = {
+    ("paper_session", "steel_plate"): (0.77, 0.76, 0.50, 2.85, 1.20),
+    ("paper_session", "silicone_cube"): (0.64, 0.22, 0.42, 0.67, 1.03),
+    ("controller_comparison", "steel_plate"): (0.73, 0.69, 0.26, 2.89, 1.19),
+    ("controller_comparison", "silicone_cube"): (0.65, 0.21, 0.62, 0.68, 1.03),
+}
+
+
+@pytest.mark.parametrize(("scenario", "obj"), list(_BEFORE_CONFIRMATION), ids="-".join)
+def test_fidelity_figures_not_worse_than_before_the_confirmation(
+    lockstep_runs: LockstepRuns, scenario: str, obj: str
+) -> None:
+    """Lockstep, default seed. On 166f0e6 two steel figures were worse: the controller
+    comparison's convergence 0.50 s (the 0.35 s origin refit fitted the hand-over's taps
+    deep: mmt.core.estimator, eq. E5) and the paper session's force error 2.94 %."""
+    c = _contact(_ok(lockstep_runs.get(scenario)).report, obj)
+    keys = (
+        "nrmse_pct",
+        "nrmse_truth_pct",
+        "convergence_s",
+        "force_error_ss_pct",
+        "peak_over_steady",
+    )
+    for key, before in zip(keys, _BEFORE_CONFIRMATION[scenario, obj], strict=True):
+        got = round(float(c[key]), 2)
+        assert got <= before, f"{scenario} {obj} {key}: {got} (before the confirmation: {before})"
+
+
 def test_estimation_limit_identifies_the_series_stiffness(estimation_limit: dict[str, Any]) -> None:
     scn = resolve_scenario("estimation_limit")
     k_r = scn.slave.tool.mount_stiffness_N_per_m

@@ -105,6 +105,25 @@ for logs). Per axis i, each tick:
    steel plate's bouncing onsets the refits fitted B < 0 and origins 20–75 µm high, K
    5–40 % low, for as long as those samples stayed in the window. If fewer than 10
    samples have settled (a detection's back-tracked onset) all are used.
+   **Receding samples (eq. E5).** The KV intercept fit carries a damping term of its own
+   for the samples where the tool recedes, ``δẋ⁻ = min(δẋ, 0)``::
+
+       d·f = K δx + B δẋ⁺ + B₋ δẋ⁻ + c,      shift = c / K                (E5)
+
+   and only the shift is taken (the models keep eq. (1)). Eq. (1) damps only a
+   penetrating tool, but what the kinematics see of a stiff object is the tool mount in
+   series, whose damper acts both ways: while the tool recedes the force lies below
+   ``K δx`` by up to ``B |δẋ|``, which the law's regressors could only put into the
+   intercept, i.e. an origin deeper than it is and K high. On the steel plate the
+   slave taps the plate at 0.2–2.9 N for ~0.5 s after the first touch's hand-over (the
+   bounces of the master's 5 kg admittance); at the 0.35 s refit a third of the settled
+   samples (1.0–2.5 N) were receding, the refit moved the origin 1.3 µm deeper (the E4
+   refit 5 ms later 1.2 µm more) and K to +6.8 % of the series truth until the 0.5 s
+   refit (controller_comparison's convergence 0.50 s instead of 0.07 s; the origin stayed
+   ~3 µm deep to the end of the contact, K +0.35 %; B₋ fitted there: 10–11 N·s/m).
+   With B₋ the fit is unbiased whichever way the damping acts (B₋ = 0 for the law's own
+   data, eq. (1)); a back-off alone (eq. E4) still spans the range, as B₋ δẋ⁻ of a
+   constant rate is told from c by the hold before it.
 6. **Both models in parallel** (SPRLS, eq. (4)–(7)) with gating: KV where δx > 0 and
    ``d·f > force_floor_N``; HC additionally where δx > ``hc_min_penetration_m``,
    ``d·f > hc_min_force_N`` (ln f noise ≤ σ/f) and ``|(B/K)·δẋ⁺| < hc_max_damping_term``
@@ -236,6 +255,10 @@ class EstimatorConfig:
     fit_continuity_s: float = 0.03
     """KV origin refits and re-runs use only samples whose raw force has pushed one way for
     at least this long (module doc, 5., eq. E3; 0 = every sample, as before)."""
+    origin_refit_receding_damping: bool = True
+    """The KV origin refit's intercept fit carries a damping term of its own for receding
+    samples, ``B₋ δẋ⁻`` (module doc, 5., eq. E5; False: the law's regressors only, as
+    before)."""
     origin_refit_iterations: int = 24
     """Golden-section steps of the HC origin search (24: 0.618²⁴ · 4 mm ≈ 40 nm)."""
     # switching, eq. (3)
@@ -1076,11 +1099,16 @@ class HybridEstimator:
             m = df > cfg.force_floor_N
             if self._cont_ticks:
                 m &= self._settled(i, ax.onset_tick)  # eq. (E3)
-            if int(m.sum()) >= 10:
-                phi = np.stack((pen[m], rate_pos[m], np.ones(int(m.sum()))), axis=1)
+            n_m = int(m.sum())
+            if n_m >= 10:
+                cols = [pen[m], rate_pos[m]]
+                if cfg.origin_refit_receding_damping:  # eq. (E5): δẋ⁻ = min(δẋ, 0)
+                    cols.append(np.minimum(-d * vf[m], 0.0))
+                cols.append(np.ones(n_m))
+                phi = np.stack(cols, axis=1)
                 sol, *_ = np.linalg.lstsq(phi, df[m], rcond=None)
                 if sol[0] > 0 and np.isfinite(sol).all():
-                    shift = float(sol[2] / sol[0])
+                    shift = float(sol[-1] / sol[0])
         else:
             m = df > cfg.hc_origin_min_force_N
             if int(m.sum()) >= 20:
