@@ -218,21 +218,15 @@ def _median_acceptance() -> dict[tuple[str, float, str], float]:
 
 
 MEDIAN_ACCEPTANCE = _median_acceptance()
-#: published medians out of bounds (docs/results.json, seeds 1-3): the silicone cube's
-#: contact force peak over steady at 1000 ms, 1.206 [1.192-1.214] (seed 1 meets it). It
-#: read 1.17 while the steady force was the steady window's mean, which counted the
-#: overshoot's decay (9.2 -> 8.1 N over the window's first second) as steady; over the
-#: force the operator settles on (the window's last 0.5 s, 8.0 N; mmt.scenarios.evaluation
-#: SETTLED_S) it is 1.21: the master's rendered force overshoots its settled 8.0 N to
-#: 9.05 N (seed 2) while its shifted surface moves out from 26 mm below the cube's surface
-#: at V4's minimum rate, 15 mm/s (mmt.master.virtual_env), carrying the handle: the hand
-#: follows it only with a force error w / k_f (1.5 N at k_f = 0.01 m/(N s)), 0.9-1.05 N in
-#: the 1.1 s it moves (11-13 %, above the JND V4 means to stay near); the slave presses
-#: 0.3 N above the rendered force at the same pose (HC K 5.7 % low). Not fixed. The
-#: steel plate at 0 ms was here (1.212 [1.193-1.224]) for the same measure: a force still
-#: closing in on the hold's 10 N, never overshooting, read against the window's mean
-#: (8.8 N, the settled force 9.5 N); now 1.120 [1.109-1.132].
-MEDIAN_MISSED = {("silicone_cube", 1000.0, "peak_over_steady")}
+#: published medians out of bounds (docs/results.json, seeds 1-3): none. The last one, the
+#: silicone cube's contact force peak over steady at 1000 ms, was 1.206 [1.192-1.214]: its
+#: shifted surface moved out from 26 mm below the cube at V4's former 15 mm/s minimum rate
+#: (mmt.master.virtual_env) instead of 26 mm / 2.5 s, and the force-regulating hand pressed
+#: the rendered force to 9.03-9.10 N over its settled 8.0 N; with the minimum at 10 mm/s it
+#: cruises at 10.4 mm/s, 8.89-8.93 N, 1.185 [1.183-1.185]. The steel plate at 0 ms was here
+#: (1.212 [1.193-1.224]) while the steady force was the steady window's mean, which counted
+#: a force still closing in on the hold's 10 N as steady; now 1.120 [1.109-1.132].
+MEDIAN_MISSED: set[tuple[str, float, str]] = set()
 
 
 @pytest.mark.parametrize(

@@ -368,6 +368,20 @@ def test_an_onset_offset_is_taken_out_smoothly_in_the_reconcile_time() -> None:
     assert done * 1e-3 <= cfg.reconcile_s + 2 * cruise / cfg.shift_accel_m_per_s2 + 0.05
 
 
+def test_a_one_second_round_trips_offset_cruises_at_offset_over_reconcile_time() -> None:
+    """eq. (V4): the silicone cube's onset offset at 1000 ms round trip (26 mm) is taken
+    out at Δ₀/reconcile_s (10.4 mm/s), not hurried by the minimum rate: a force-regulating
+    hand pays w / k_f of extra force while the surface moves out, and the former 15 mm/s
+    minimum made that the cube's contact force peak over steady 1.21 (issue 15: ≤ 1.2)."""
+    cfg = VirtualEnvConfig()
+    ve = VirtualEnvironment(cfg)
+    est = _kv(20000.0, 0.0)
+    z = ORIGIN_Z - 0.026
+    pens = [ve.step(_p(z), (0, 0, 0), Q_DOWN, est).penetration_m[2] for _ in range(1500)]
+    speed = np.diff(np.array(pens)) / 1e-3
+    assert speed.max() == pytest.approx(0.026 / cfg.reconcile_s, rel=1e-3)
+
+
 def test_a_master_moving_off_the_shifted_surface_takes_it_along() -> None:
     """eq. (V1), (V5): a master that moves 1 mm off the shifted surface (still inside the
     object) is not chased with a force: the surface follows it out to where it is

@@ -58,14 +58,22 @@ pushing in). (V4): a surface moving out at ``w`` must push the operator's hand b
 ``w``, which a force-regulating hand resists with an extra force that grows with ``w``;
 so the cruise is slow enough to stay near a JND of extra force for the offsets of a 1 s
 round trip, and fast enough to take out the offsets of a 2 s one within the hold
-(``reconcile_s``). (V5): a master that moves off the shifted surface (back out of the
-object) takes the surface along, ``Δ ← max(0, Δ + δx)`` for ``δx < 0``, without a force
-(it is at ``δx = 0``): a surface left deeper than a master inside the object rendered
-nothing there. (V3): when the slave refits the origin of the contact (an estimate
-with the same direction and a new ``origin_m``) while the master presses on the shifted
-surface, and the new origin would put the master outside it, the offset takes the
-change instead, ``Δ' = max(0, Δ + d (o' − o))``: before, the master fell onto the new
-surface.
+(``reconcile_s``). The minimum rate (10 mm/s) only hurries offsets too small to be felt
+for long; it must not bind at a 1 s round trip: the silicone cube's offset there is 26
+mm, and at the former 15 mm/s minimum (instead of 26 mm / 2.5 s = 10.4 mm/s) the
+simulated hand (force gain k_f = 0.01 m/(N s), extra force w / k_f) pressed the rendered
+force to 9.03-9.10 N over its settled 8.0 N (seeds 1-3, 2026-12-15), the contact force
+peak over steady 1.192 / 1.206 / 1.214 against issue 15's 1.2; at 10.4 mm/s 8.89-8.93 N
+and 1.185 / 1.185 / 1.183. Offsets of 37.5 mm and more (a 2 s round trip's) cruise as
+before; an 8 mm/s minimum left seed 2's settled master-slave position error at 0.50 mm
+(0.015 mm at 10 mm/s). (V5): a master that moves off the shifted surface (back out of
+the object) takes the surface along, ``Δ ← max(0, Δ + δx)`` for ``δx < 0``, without a
+force (it is at ``δx = 0``): a surface left deeper than a master inside the object
+rendered nothing there. (V3): when the slave refits the origin of the contact (an
+estimate with the same direction and a new ``origin_m``) while the master presses on the
+shifted surface, and the new origin would put the master outside it, the offset takes
+the change instead, ``Δ' = max(0, Δ + d (o' − o))``: before, the master fell onto the
+new surface.
 
 Confirmation (issue 13): a contact is rendered in full only once the slave's estimator
 confirms it as persistent (``EnvironmentEstimate.confirmed``). A *tentative* contact
@@ -206,7 +214,7 @@ class VirtualEnvConfig:
     release_distance_m: float = 0.003
     keep_s: float = 0.5
     max_shift_rate_m_per_s: float = 0.05
-    min_shift_rate_m_per_s: float = 0.015
+    min_shift_rate_m_per_s: float = 0.010
     reconcile_s: float = 2.5
     shift_accel_m_per_s2: float = 0.1
     tentative_force_N: float = 0.4
