@@ -513,28 +513,40 @@ def _opt_floats(v: Any, name: str, n: int, bound: float) -> list[float] | None:
     return None if v is None else _floats(v, name, n, bound)
 
 
-class _Packed:
+def _packed(parts: tuple[list[float] | None, ...]) -> list[F64 | None]:
     """The float fields of one decoded message in one read-only array, handed out as
-    (read-only) views: one ``np.array`` per message instead of one per field."""
-
-    __slots__ = ("arr", "at")
-
-    def __init__(self, *parts: list[float] | None) -> None:
-        flat: list[float] = []
-        for part in parts:
-            if part is not None:
-                flat += part
-        self.arr = _frozen(flat, np.float64)
-        self.at = 0
-
-    def take(self, part: list[float] | None) -> F64 | None:
-        """The view of the next part (in the order given), None for an absent one."""
+    (read-only) views in the order given, None for an absent part: one ``np.array`` per
+    message instead of one per field."""
+    flat: list[float] = []
+    for part in parts:
+        if part is not None:
+            flat += part
+    arr = _frozen(flat, np.float64)
+    out: list[F64 | None] = []
+    i = 0
+    for part in parts:
         if part is None:
-            return None
-        i = self.at
-        self.at = j = i + len(part)
-        view: F64 = self.arr[i:j]
-        return view
+            out.append(None)
+        else:
+            j = i + len(part)
+            out.append(arr[i:j])
+            i = j
+    return out
+
+
+#: read-only arrays of decoded int8 / bool fields, one per value combination (at most 3³
+#: and 2³ of them), built once instead of per message: read-only, so messages share them
+_SHARED_I8: dict[tuple[int, ...], I8] = {}
+_SHARED_B8: dict[tuple[bool, ...], B8] = {}
+
+
+def _shared(values: list[Any], dtype: Any, cache: dict[Any, Any]) -> Any:
+    """The read-only array of ``values`` (already checked), shared through ``cache``."""
+    key = tuple(values)
+    arr = cache.get(key)
+    if arr is None:
+        arr = cache[key] = _frozen(values, dtype)
+    return arr
 
 
 def _ints(v: Any, name: str, n: int, choices: tuple[int, ...]) -> list[int]:
@@ -579,20 +591,20 @@ def _dec_pose(f: list[Any]) -> PoseCommand:
     tau_op = _opt_floats(f[8], "tau_operator_Nm", 3, L["torque_Nm"])
     ve_contact = _bools(f[9], "ve_contact", 3)
     f_r = _opt_floats(f[10], "f_rendered_N", 3, L["force_N"])
-    pk = _Packed(quat, p, v, w, f_op, tau_op, f_r)
+    q_a, p_a, v_a, w_a, f_op_a, tau_op_a, f_r_a = _packed((quat, p, v, w, f_op, tau_op, f_r))
     return _validated(
         PoseCommand,
         seq=seq,
         tick=tick,
         t_s=t_s,
-        quat_W_tool_wxyz=pk.take(quat),
-        p_W_tip_m=pk.take(p),
-        v_W_tip_m_per_s=pk.take(v),
-        omega_W_rad_per_s=pk.take(w),
-        f_operator_N=pk.take(f_op),
-        tau_operator_Nm=pk.take(tau_op),
-        ve_contact=_frozen(ve_contact, np.bool_),
-        f_rendered_N=pk.take(f_r),
+        quat_W_tool_wxyz=q_a,
+        p_W_tip_m=p_a,
+        v_W_tip_m_per_s=v_a,
+        omega_W_rad_per_s=w_a,
+        f_operator_N=f_op_a,
+        tau_operator_Nm=tau_op_a,
+        ve_contact=_shared(ve_contact, np.bool_, _SHARED_B8),
+        f_rendered_N=f_r_a,
     )
 
 
@@ -628,27 +640,26 @@ def _dec_estimate(f: list[Any]) -> EnvironmentEstimate:
     tau_meas = _opt_floats(f[10], "tau_measured_Nm", 3, L["torque_Nm"])
     p_tip = _opt_floats(f[11], "p_W_tip_m", 3, L["pos_m"])
     quat = None if f[12] is None else _quat_floats(f[12])
-    pk = _Packed(kv, hc, origin, f_meas, tau_meas, p_tip, quat)
-    theta_kv, theta_hc = pk.take(kv), pk.take(hc)
+    theta_kv, theta_hc, origin_a, f_a, tau_a, p_a, q_a = _packed(
+        (kv, hc, origin, f_meas, tau_meas, p_tip, quat)
+    )
     assert theta_kv is not None and theta_hc is not None
-    ints = _frozen(model + direction, np.int8)  # one array each for the int8 and bool fields
-    bools = _frozen(contact + confirmed, np.bool_)
     return _validated(
         EnvironmentEstimate,
         seq=seq,
         tick=tick,
         t_s=t_s,
-        model=ints[:3],
+        model=_shared(model, np.int8, _SHARED_I8),
         theta_kv=theta_kv.reshape(3, 2),
         theta_hc=theta_hc.reshape(3, 3),
-        contact=bools[:3],
-        origin_m=pk.take(origin),
-        direction=ints[3:],
-        f_measured_N=pk.take(f_meas),
-        tau_measured_Nm=pk.take(tau_meas),
-        p_W_tip_m=pk.take(p_tip),
-        quat_W_tool_wxyz=pk.take(quat),
-        confirmed=bools[3:],
+        contact=_shared(contact, np.bool_, _SHARED_B8),
+        origin_m=origin_a,
+        direction=_shared(direction, np.int8, _SHARED_I8),
+        f_measured_N=f_a,
+        tau_measured_Nm=tau_a,
+        p_W_tip_m=p_a,
+        quat_W_tool_wxyz=q_a,
+        confirmed=_shared(confirmed, np.bool_, _SHARED_B8),
     )
 
 
