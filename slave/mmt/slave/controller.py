@@ -69,8 +69,6 @@ from mmt.core.configio import require_nonnegative, require_positive
 from mmt.core.errors import ConfigError
 from mmt.slave.robot import PANDA_TORQUE_LIMIT_NM, Q_HOME_RAD, PandaModels
 
-_max_reduce = np.maximum.reduce  # ndarray.max without its Python wrapper
-
 __all__ = [
     "FORCE_LIMIT_LEAD_S",
     "FORCE_LIMIT_QUIET_N",
@@ -337,6 +335,7 @@ class DifferentialIK:
         self._q_hi = models.q_upper_rad - margin
         self._qd_max = models.qd_max_rad_per_s * config.velocity_limit_fraction
         self._inv_dq_max = 1.0 / (self._qd_max * self._dt)
+        self._inv_dq_max_l: list[float] = self._inv_dq_max.tolist()
         self._neg_qd_max = -self._qd_max
         self._q_lo_l: list[float] = self._q_lo.tolist()
         self._q_hi_l: list[float] = self._q_hi.tolist()
@@ -391,17 +390,24 @@ class DifferentialIK:
         y = self._y6
         mujoco.mju_cholSolve(y, A, e - J.dot(null))
         dq = J.T.dot(y) + null  # Δq = J⁺ e + (I − J⁺J) k_null (q_posture − q_ref) dt
-        ratio = float(_max_reduce(np.abs(dq) * self._inv_dq_max))
+        dq_l = dq.tolist()
+        # max_i |Δq_i| / (qd_max_i dt) as numpy's maximum.reduce, NaN passing through
+        ratio = 0.0
+        for i, x in enumerate(dq_l):
+            r = abs(x) * self._inv_dq_max_l[i]
+            if r > ratio or r != r:
+                ratio = r
+                if r != r:
+                    break
         if ratio > 1.0:  # |Δq_i| ≤ qd_max_i dt
-            dq *= 1.0 / ratio
+            s = 1.0 / ratio
+            dq_l = [x * s for x in dq_l]
             self._counters.joint_velocity += 1
         q_clip: list[float] = []
         lo_hit: list[bool] = []
         hi_hit: list[bool] = []
         at_limit = clipped = False
-        for qi, dqi, lo, hi in zip(
-            q.tolist(), dq.tolist(), self._q_lo_l, self._q_hi_l, strict=True
-        ):
+        for qi, dqi, lo, hi in zip(q.tolist(), dq_l, self._q_lo_l, self._q_hi_l, strict=True):
             qn = qi + dqi
             # np.minimum(np.maximum(qn, lo), hi), NaN passing through as in numpy
             qc = lo if qn < lo else qn
