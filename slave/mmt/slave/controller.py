@@ -309,6 +309,15 @@ class TorqueSaturation:
         np.maximum.reduce(tau_Nm, axis=0, out=self._abs)
         np.maximum(self.peak_abs_Nm, self._abs, out=self.peak_abs_Nm)
 
+    def observe_tick(self, tau_Nm: np.ndarray) -> None:
+        """A whole tick at once, its substep torques (n_substeps, 7), scratch (overwritten):
+        ``begin_tick``, ``observe_substeps``, ``end_tick`` in one. The peak is the
+        substeps' own maximum (the same as against the zeroed peak: every |τ| ≥ 0, and a
+        NaN passes through either way)."""
+        np.abs(tau_Nm, out=tau_Nm)
+        np.maximum.reduce(tau_Nm, axis=0, out=self.peak_abs_Nm)
+        self.end_tick()
+
     def end_tick(self) -> None:
         np.greater_equal(self.peak_abs_Nm, self.limit_Nm, out=self.saturated)
         self.ticks += self.saturated

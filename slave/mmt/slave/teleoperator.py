@@ -162,6 +162,15 @@ class Teleoperator:
         #: the arm joint torques of each substep of a tick (TorqueSaturation.observe_substeps)
         self._tau_sub = np.zeros((self.n_substeps, 7))
         self._tau_rows = list(self._tau_sub)
+        # MuJoCo's sensors (wrist F/T, accelerometers) in a tick's last substep only: they
+        # are read once per tick, after it, and feed nothing back into the dynamics (each
+        # reading is a function of that substep's state alone: no sensor history here)
+        mm = self.models.mj_model
+        self._mj_opt = mm.opt
+        self._flags = int(mm.opt.disableflags)
+        sensor_off = int(mujoco.mjtDisableBit.mjDSBL_SENSOR) if mm.nhistory == 0 else 0
+        self._flags_no_sensor = self._flags | sensor_off
+        self._last_row = self._tau_rows[-1]
         self.counters = ClampCounters()
         self._limiter = CommandLimiter(cc, self.counters)
         self._ik = DifferentialIK(self.models, cc, self.counters)
@@ -268,7 +277,7 @@ class Teleoperator:
         tip_xpos, tool_xipos, xfrc_tool = self._tip_xpos, self._tool_xipos, self._tool_xfrc
         vel6, force_xyz = self._vel6, self.scene.force_xyz
         torque, tau, tau_rows = self.torque, self._tau_view, self._tau_rows
-        torque.begin_tick()
+        opt, flags, last_row = self._mj_opt, self._flags, self._last_row
         # far from every object no contact force can arise this tick: plain substeps (what
         # the loop below does with zero force, bit for bit)
         px, py, pz = tip_xpos.tolist()
@@ -276,30 +285,44 @@ class Teleoperator:
         _, _, _, vx, vy, vz = vel6.tolist()
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         margin = FREE_MARGIN_M + FREE_SPEED_FACTOR * speed * self.dt_s
-        if self.scene.clear_of_objects(px, py, pz, margin):
-            if self._xfrc_set:
-                xfrc_tool[:] = 0.0
-                self._xfrc_set = False
-            for row in tau_rows:
-                _mj_step(mm, d)
-                row[:] = tau
-            self.scene.advance_free(self.n_substeps)
-            self.free_ticks += 1
-        else:
-            self._xfrc_set = True
-            for row in tau_rows:
-                _mj_step1(mm, d)
-                px, py, pz = tip_xpos.tolist()
-                _object_velocity(mm, d, _OBJ_SITE, tip, vel6, 0)
-                _, _, _, vx, vy, vz = vel6.tolist()
-                f_true = fx, fy, fz = force_xyz(px, py, pz, vx, vy, vz)
-                cx, cy, cz = tool_xipos.tolist()
-                rx, ry, rz = px - cx, py - cy, pz - cz
-                xfrc_tool[:] = (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx)
-                _mj_step2(mm, d)
-                row[:] = tau
-        torque.observe_substeps(self._tau_sub)
-        torque.end_tick()
+        opt.disableflags = self._flags_no_sensor
+        try:
+            if self.scene.clear_of_objects(px, py, pz, margin):
+                if self._xfrc_set:
+                    xfrc_tool[:] = 0.0
+                    self._xfrc_set = False
+                for row in tau_rows:
+                    if row is last_row:
+                        opt.disableflags = flags
+                    _mj_step(mm, d)
+                    row[:] = tau
+                self.scene.advance_free(self.n_substeps)
+                self.free_ticks += 1
+            else:
+                self._xfrc_set = True
+                for row in tau_rows:
+                    if row is last_row:
+                        opt.disableflags = flags
+                    _mj_step1(mm, d)
+                    px, py, pz = tip_xpos.tolist()
+                    _object_velocity(mm, d, _OBJ_SITE, tip, vel6, 0)
+                    _, _, _, vx, vy, vz = vel6.tolist()
+                    f_true = fx, fy, fz = force_xyz(px, py, pz, vx, vy, vz)
+                    cx, cy, cz = tool_xipos.tolist()
+                    rx, ry, rz = px - cx, py - cy, pz - cz
+                    xfrc_tool[:] = (
+                        fx,
+                        fy,
+                        fz,
+                        ry * fz - rz * fy,
+                        rz * fx - rx * fz,
+                        rx * fy - ry * fx,
+                    )
+                    _mj_step2(mm, d)
+                    row[:] = tau
+        finally:
+            opt.disableflags = flags
+        torque.observe_tick(self._tau_sub)
         p_true = tip_xpos.copy()
 
         f_meas, tau_meas = self.sensor.read()
