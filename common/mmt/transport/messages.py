@@ -418,8 +418,12 @@ def encode(msg: Message) -> bytes:
     Raises MessageError if the result would exceed :data:`MAX_MESSAGE_BYTES`.
     """
     # an array goes as a flat list: tolist() gives Python bool / int / float for bool / int /
-    # float arrays (every message type has ≥ 2 fields: the getter gives a tuple)
-    values = [v.ravel().tolist() if isinstance(v, _ND) else v for v in _FIELDS_OF[type(msg)](msg)]
+    # float arrays (every message type has ≥ 2 fields: the getter gives a tuple); a 1-D one
+    # is flat already (no ravel view)
+    values = [
+        (v.tolist() if v.ndim == 1 else v.ravel().tolist()) if isinstance(v, _ND) else v
+        for v in _FIELDS_OF[type(msg)](msg)
+    ]
     data = msgpack.packb([msg.TAG, SCHEMA_VERSION, values], use_bin_type=True)
     if len(data) > MAX_MESSAGE_BYTES:
         raise MessageError(f"{msg.TAG}: encoded size {len(data)} > {MAX_MESSAGE_BYTES}")
