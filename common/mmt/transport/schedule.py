@@ -116,6 +116,7 @@ class LockstepSchedule:
         self.d_out = d_out
         self.batch_ticks = min(d_out, batch_max_ticks) if d_out >= 2 else 1
         self._publish = publish
+        self._delay_only = line.config.delay_only  # (a property: evaluated once)
         self._closed = False
         self.pub_wm = -1  # watermark of the last published frame
         self._pend_wm = -1  # last tick passed to send()
@@ -129,8 +130,9 @@ class LockstepSchedule:
         d_out = self.d_out
         line = self._line
         new: list[FrameEntry]
-        if line.config.delay_only:  # every message is due d_out ticks later
-            new = [(tick + d_out, created, encode(m)) for m in msgs]
+        if self._delay_only:  # every message is due d_out ticks later
+            due = tick + d_out
+            new = [(due, created, encode(m)) for m in msgs]
             line.stats.sent += len(new)
         else:
             for m in msgs:
