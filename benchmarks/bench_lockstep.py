@@ -1,4 +1,4 @@
-"""Speed of a two-process lockstep scenario (issue 3: target ≥ 4× real time here).
+"""Two-process lockstep speed (issue 3: ≥ 4× real time; issue 16: ≥ 1.6× at 0 ms, ≥ 5× at 25 ms).
 
 Runs ``steel_plate`` (slave with MuJoCo physics, IK, estimator; master with admittance
 and VE; Zenoh between two OS processes) in lockstep for each one-way delay given and
