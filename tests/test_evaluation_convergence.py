@@ -13,6 +13,7 @@ import numpy as np
 
 from mmt.core.models import MODEL_KV, MODEL_NONE
 from mmt.scenarios.evaluation import evaluate_run
+from tests._synthetic_run import press_logs
 
 DT = 0.001
 N = 3000
@@ -23,7 +24,6 @@ CONVERGED = 650  # K within 5 % of the truth from 0.15 s into the first touch
 
 
 def _logs(first_touch: bool) -> dict[str, Any]:
-    t = np.arange(N) * DT
     c = np.full(N, -1)
     c[RETOUCH:] = 0
     if first_touch:
@@ -32,7 +32,6 @@ def _logs(first_touch: bool) -> dict[str, Any]:
     f[:, 2] = np.where(c >= 0, 5.0, 0.0)
     p = np.zeros((N, 3))
     p[:, 2] = np.where(c >= 0, -f[:, 2] / K_TRUE, 1e-3)
-    z3 = np.zeros((N, 3))
     est_contact = np.zeros((N, 3), dtype=bool)
     est_contact[:, 2] = c >= 0
     model = np.zeros((N, 3), dtype=np.int64)
@@ -44,22 +43,9 @@ def _logs(first_touch: bool) -> dict[str, Any]:
     k1 = CONVERGED if first_touch else RETOUCH + CONVERGED - TOUCH[0]
     theta_kv[:, 2, 0] = np.where(np.arange(N) < k1, 0.6 * K_TRUE, K_TRUE)
     theta_kv[:k0, 2, 0] = 1e4
-    slave = {
-        "t_s": t,
-        "contact_object": c,
-        "f_meas_N": f,
-        "f_true_N": f,
-        "est_f_pred_N": f,
-        "p_tip_m": p,
-        "p_port_W": z3,
-        "est_contact": est_contact,
-        "est_direction": z3,
-        "est_model": model,
-        "est_pen_m": z3,
-        "est_theta_hc": np.zeros((N, 3, 3)),
-        "est_theta_kv": theta_kv,
-    }
-    master = {"t_s": t, "f_ve_N": f, "p_handle_m": p, "p_port_W": z3, "est_age_s": np.zeros(N)}
+    slave, master = press_logs(
+        DT, c, f, p, est_contact=est_contact, est_model=model, est_theta_kv=theta_kv
+    )
     truth = {"law": "kv", "K": K_TRUE, "K_series": K_TRUE}
     (c0,) = evaluate_run(
         slave, master, dt_s=DT, delay_m2s_s=0.0, objects=[{"name": "plate", "truth": truth}]

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from mmt.scenarios.evaluation import evaluate_run
+from tests._synthetic_run import press_logs
 
 DT = 0.001
 N = 3000
@@ -21,7 +22,6 @@ def _logs(bouncing: bool) -> tuple[dict[str, Any], dict[str, Any], np.ndarray]:
     (in, out, in: three transitions, as the tool's impact on the steel plate), then
     presses 10 N; ``bouncing``: from 0.4 s after the touch it keeps leaving the plate
     (20 ms off every 60 ms)."""
-    t = np.arange(N) * DT
     c = np.full(N, -1)
     c[TOUCH:] = 0
     c[TOUCH + 1] = -1  # the rebound
@@ -32,23 +32,7 @@ def _logs(bouncing: bool) -> tuple[dict[str, Any], dict[str, Any], np.ndarray]:
     f[:, 2] = np.where(c >= 0, 10.0, 0.0)
     p = np.zeros((N, 3))
     p[:, 2] = np.where(c >= 0, -5e-4, 1e-3)
-    z3 = np.zeros((N, 3))
-    slave = {
-        "t_s": t,
-        "contact_object": c,
-        "f_meas_N": f,
-        "f_true_N": f,
-        "est_f_pred_N": f,
-        "p_tip_m": p,
-        "p_port_W": z3,
-        "est_contact": np.zeros((N, 3), dtype=bool),
-        "est_direction": z3,
-        "est_model": np.zeros((N, 3), dtype=np.int64),
-        "est_pen_m": z3,
-        "est_theta_hc": np.zeros((N, 3, 3)),
-        "est_theta_kv": np.zeros((N, 3, 2)),
-    }
-    master = {"t_s": t, "f_ve_N": f, "p_handle_m": p, "p_port_W": z3, "est_age_s": np.zeros(N)}
+    slave, master = press_logs(DT, c, f, p)
     hold = np.zeros(N, dtype=bool)
     hold[HOLD_START:] = True
     return slave, master, hold

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from mmt.scenarios.evaluation import evaluate_run
+from tests._synthetic_run import press_logs
 
 DT = 0.001
 N = 4000
@@ -26,29 +27,12 @@ RIPPLE_N = 0.5  # tremor ripple, 10 Hz
 
 
 def _logs(f_z: np.ndarray) -> tuple[dict[str, Any], dict[str, Any], np.ndarray]:
-    t = np.arange(N) * DT
     c = np.where(np.arange(N) >= TOUCH, 0, -1)
     f = np.zeros((N, 3))
     f[:, 2] = np.where(c >= 0, f_z, 0.0)
     p = np.zeros((N, 3))
     p[:, 2] = np.where(c >= 0, -f[:, 2] / 2e4, 1e-3)  # at rest before the touch
-    z3 = np.zeros((N, 3))
-    slave = {
-        "t_s": t,
-        "contact_object": c,
-        "f_meas_N": f,
-        "f_true_N": f,
-        "est_f_pred_N": f,
-        "p_tip_m": p,
-        "p_port_W": z3,
-        "est_contact": np.zeros((N, 3), dtype=bool),
-        "est_direction": z3,
-        "est_model": np.zeros((N, 3), dtype=np.int64),
-        "est_pen_m": z3,
-        "est_theta_hc": np.zeros((N, 3, 3)),
-        "est_theta_kv": np.zeros((N, 3, 2)),
-    }
-    master = {"t_s": t, "f_ve_N": f, "p_handle_m": p, "p_port_W": z3, "est_age_s": np.zeros(N)}
+    slave, master = press_logs(DT, c, f, p)
     hold = np.zeros(N, dtype=bool)
     hold[HOLD_START:] = True
     return slave, master, hold
