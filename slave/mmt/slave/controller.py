@@ -276,9 +276,9 @@ class TorqueSaturation:
     """Per-joint count of ticks with the joint's total torque at its rating.
 
     MuJoCo clamps the total actuator torque (servo + gravity compensation) of each arm
-    joint to exactly ±τ_max,i, so "at the rating" is |τ_i| = τ_max,i, checked after every
-    substep (``observe``); ``end_tick`` closes the tick. Without the clamp (limits off) the
-    same count is of ticks at or above the rating.
+    joint to exactly ±τ_max,i, so "at the rating" is |τ_i| = τ_max,i, checked over every
+    substep of a tick (``observe_tick``). Without the clamp (limits off) the same count is
+    of ticks at or above the rating.
     """
 
     limit_Nm: np.ndarray
@@ -291,34 +291,14 @@ class TorqueSaturation:
         self.ticks = np.zeros(7, dtype=np.int64)
         self.peak_abs_Nm = np.zeros(7)
         self.saturated = np.zeros(7, dtype=bool)
-        self._abs = np.zeros(7)
-
-    def begin_tick(self) -> None:
-        self.peak_abs_Nm[:] = 0.0
-
-    def observe(self, tau_Nm: np.ndarray) -> None:
-        """One substep's arm joint torques (7,)."""
-        np.abs(tau_Nm, out=self._abs)
-        np.maximum(self.peak_abs_Nm, self._abs, out=self.peak_abs_Nm)
-
-    def observe_substeps(self, tau_Nm: np.ndarray) -> None:
-        """A whole tick's substep torques at once, (n_substeps, 7), scratch (overwritten):
-        the same peak as ``observe`` on each row in turn (a maximum is exact in any order),
-        with two numpy calls per tick instead of two per substep."""
-        np.abs(tau_Nm, out=tau_Nm)
-        np.maximum.reduce(tau_Nm, axis=0, out=self._abs)
-        np.maximum(self.peak_abs_Nm, self._abs, out=self.peak_abs_Nm)
 
     def observe_tick(self, tau_Nm: np.ndarray) -> None:
-        """A whole tick at once, its substep torques (n_substeps, 7), scratch (overwritten):
-        ``begin_tick``, ``observe_substeps``, ``end_tick`` in one. The peak is the
-        substeps' own maximum (the same as against the zeroed peak: every |τ| ≥ 0, and a
-        NaN passes through either way)."""
+        """One tick: its substep torques (n_substeps, 7), scratch (overwritten). The peak
+        is the substeps' maximum |τ| per joint (a NaN passes through), two numpy calls per
+        tick instead of two per substep; then the tick is counted where it reached the
+        rating."""
         np.abs(tau_Nm, out=tau_Nm)
         np.maximum.reduce(tau_Nm, axis=0, out=self.peak_abs_Nm)
-        self.end_tick()
-
-    def end_tick(self) -> None:
         np.greater_equal(self.peak_abs_Nm, self.limit_Nm, out=self.saturated)
         self.ticks += self.saturated
 

@@ -159,7 +159,7 @@ class Teleoperator:
         self._tip_xpos = d.site_xpos[self.models.tip_site_id]
         self._tool_xipos = d.xipos[self.models.tool_body_id]
         self._tool_xfrc = d.xfrc_applied[self.models.tool_body_id]
-        #: the arm joint torques of each substep of a tick (TorqueSaturation.observe_substeps)
+        #: the arm joint torques of each substep of a tick (TorqueSaturation.observe_tick)
         self._tau_sub = np.zeros((self.n_substeps, 7))
         self._tau_rows = list(self._tau_sub)
         # MuJoCo's sensors (wrist F/T, accelerometers) in a tick's last substep only: they
