@@ -42,6 +42,7 @@ from mmt.runtime.bare_probe import BareProbe, ProbeWindow
 from mmt.runtime.clock import RealtimeClock, measure_bare_loop
 from mmt.runtime.rt_tuning import IdleGC, tune_process, wait_notice, wait_yield_s
 from mmt.runtime.telemetry import TelemetryStore
+from mmt.runtime.tick_core import CoreClaim, CoreWatch, claim_core, run_queue_wait_s
 from mmt.transport.delay import DelayConfig
 from mmt.transport.messages import SCHEMA_VERSION, Hello, Message
 from mmt.transport.peer import Peer
@@ -195,6 +196,7 @@ def run_loop(
     loop0: float | None = None
     cpu0 = 0.0
     rt: RealtimeClock | None = None
+    rq0: float | None = None
     loop_end: float | None = None
     # the bare loop beside the ticks (mmt.runtime.bare_probe), started before the
     # handshake so that its start-up is over when the first tick comes
@@ -204,6 +206,8 @@ def run_loop(
             probe = BareProbe(role, dt_s)
         except OSError as err:
             _say(role, f"no bare loop beside the run ({err.strerror}): measured after it")
+    claim = CoreClaim(None, "")
+    watch: CoreWatch | None = None
     was_up = False
     rejoins = 0
     gone_said = False
@@ -219,8 +223,18 @@ def run_loop(
             where = f"{eps}, mutual TLS as {link.tls.cn}"
         _say(role, f"waiting for the {peer_role} on session {link.session!r} ({where})")
         result.outcome = "handshake_failed"
+        # the slave's tick thread gets a core of its own (mmt.runtime.tick_core): claimed
+        # before the handshake, so the master sees the claim once it is connected
+        own_core = clock == "lockstep" or os.environ.get("MMT_RT_TUNE", "1") != "0"
+        if own_core and role == "slave":
+            claim = claim_core()
         peer.handshake(hello, handshake_timeout_s)
         _say(role, f"connected to the {peer_role}: scenario {hello.scenario!r}, {clock} clock")
+        if own_core:  # after the handshake: Zenoh's link threads exist now
+            watch = CoreWatch(role, claim)
+            core = watch.start()
+            result.extra["tick_core"] = core
+            _say(role, core)
         result.outcome = "running"
         if clock == "realtime":
             rt = RealtimeClock(dt_s, idle=idle, yield_s=yield_s)
@@ -230,6 +244,7 @@ def run_loop(
             idle_gc.freeze_startup()  # collection stays automatic, start-up objects frozen
         loop0 = time.monotonic()
         cpu0 = time.process_time()  # the whole process (all threads) from the first tick
+        rq0 = run_queue_wait_s()
         tick_wall_s = 0.0
         next_status = time.monotonic() + status_every_s
         for k in range(n_ticks):
@@ -294,6 +309,8 @@ def run_loop(
                 if silent > peer_timeout_s:
                     raise LinkError(f"{peer_role} silent for {silent:.1f} s")
             now = time.monotonic()
+            if watch is not None and (core_note := watch.poll(now)) is not None:
+                _say(role, f"{core_note} at t={k * dt_s:.3f} s")
             if now >= next_status:
                 next_status = now + status_every_s
                 _say(role, algorithm.status())
@@ -313,11 +330,15 @@ def run_loop(
     finally:
         idle_gc.stop()
         writer.close()
+        claim.release()
         result.wall_s = time.monotonic() - wall0
         if loop0 is not None:
             loop_end = time.monotonic()
             result.loop_s = loop_end - loop0
             result.extra["loop_cpu_s"] = time.process_time() - cpu0
+            rq1 = run_queue_wait_s()
+            if rq0 is not None and rq1 is not None:  # all threads' wait for a CPU (tick_core)
+                result.extra["run_queue_wait_frac"] = (rq1 - rq0) / max(result.loop_s, 1e-9)
         result.sim_s = result.ticks * dt_s
         if rt is not None:
             st = rt.stats()
@@ -332,6 +353,9 @@ def run_loop(
                     p50, p99 = np.percentile(c_s, [50, 99]) * 1e6
                     result.extra["compute_p50_us"] = float(p50)
                     result.extra["compute_p99_us"] = float(p99)
+        if watch is not None:
+            result.extra["tick_core_unpinned"] = watch.unpinned
+            result.extra["tick_core_repinned"] = watch.repinned
         result.link_down_s = down_ticks * dt_s
         if peer is not None:
             result.link_stats = _as_jsonable(peer.stats)

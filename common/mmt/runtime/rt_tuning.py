@@ -20,8 +20,10 @@ never a failure. Reasons:
   CAP_SYS_NICE (or ``RLIMIT_RTPRIO``); refused otherwise, and then ``setpriority`` nice −10
   is tried (the scheduler prefers the node's threads), also refused without the right.
 - **CPU affinity**: only with at least 4 CPUs, each role on its own core (slave the last,
-  master the one before). With fewer, pinning would stop the scheduler moving a node off a
-  core that another process occupies, so it is left alone (reported).
+  master the one before). With fewer, pinning a whole process would stop the scheduler
+  moving a node off a core that another process occupies, so it is left alone (reported);
+  instead the slave's tick thread alone gets a core, while the machine is quiet
+  (:mod:`mmt.runtime.tick_core`, after the handshake, in both clocks).
 - **garbage collector** (:class:`IdleGC`): the objects of start-up (models, modules) are
   frozen out of the collector (``gc.freeze``), automatic collection is off during the loop,
   and the young generation is collected in a tick's slack (the clock's ``idle`` hook) once
@@ -172,7 +174,10 @@ def _affinity(role: str) -> str:
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 4:
         n = len(cpus)
-        return f"CPU affinity: not pinned ({n} CPUs: the scheduler may move a node off a busy core)"
+        return (
+            f"CPU affinity: process not pinned ({n} CPUs: the scheduler may move a node off a"
+            " busy core; the slave's tick thread claims a core of its own, mmt.runtime.tick_core)"
+        )
     cpu = cpus[-1] if role == "slave" else cpus[-2]
     try:
         os.sched_setaffinity(0, {cpu})
