@@ -215,3 +215,20 @@ def test_threads_started_before_pinning_are_all_moved(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     n, cpus = out.stdout.split(" ", 1)
     assert int(n) >= 3 and cpus.strip() == f"[{CPUS[0]}]", out.stdout
+
+
+def test_under_sched_fifo_the_slave_keeps_its_core_whatever_the_queue(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pins: list[tuple[set[int], set[int]]] = []
+    monkeypatch.setattr(tick_core, "_pin_all", _recorder(pins))
+    claim = claim_core(tmp_path, allowed=[0, 1])
+    p = tick_core.WATCH_PERIOD_S
+    cum = [i * p for i in range(5)]  # queued the whole time: 100 %
+    w = CoreWatch(
+        "slave", claim, root=tmp_path, allowed=[0, 1], wait_s=_fake_wait(cum), watch_load=False
+    )
+    w.start()
+    assert [w.poll(i * p) for i in range(5)] == [None] * 5
+    assert claim.cpu == 1 and pins == [({1}, {0})] and w.unpinned == 0
+    claim.release()

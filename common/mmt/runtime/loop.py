@@ -231,7 +231,8 @@ def run_loop(
         peer.handshake(hello, handshake_timeout_s)
         _say(role, f"connected to the {peer_role}: scenario {hello.scenario!r}, {clock} clock")
         if own_core:  # after the handshake: Zenoh's link threads exist now
-            watch = CoreWatch(role, claim)
+            fifo = hasattr(os, "SCHED_FIFO") and os.sched_getscheduler(0) == os.SCHED_FIFO
+            watch = CoreWatch(role, claim, watch_load=not fifo)
             core = watch.start()
             result.extra["tick_core"] = core
             _say(role, core)

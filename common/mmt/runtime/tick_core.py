@@ -38,7 +38,11 @@ How:
   machine hardly wait). Above ``UNPIN_WAIT`` of the period, the slave drops its claim and
   its pinning; after ``REPIN_PERIODS`` periods below ``REPIN_WAIT`` it claims again. The
   master follows the claim: it pins off a claimed core, and releases when no core is
-  claimed.
+  claimed. The slave does not watch under ``SCHED_FIFO`` (a realtime node where the OS
+  grants it, :mod:`mmt.runtime.rt_tuning`): a real-time thread preempts every normal one,
+  so other programs cannot take its core, and what its threads queue behind there is each
+  other. Measured: a realtime session's slave released its core at load 2.6 with 12 %
+  queued.
 
 Not done when fewer than 2 CPUs are allowed, when ``MMT_TICK_CORE=0``, where the OS has
 no ``sched_setaffinity`` or ``flock``, or (realtime) when ``MMT_RT_TUNE=0``. Each case is a
@@ -232,6 +236,7 @@ class CoreWatch:
         root: Path | None = None,
         allowed: list[int] | None = None,
         wait_s: object = run_queue_wait_s,
+        watch_load: bool = True,
     ) -> None:
         self.role = role
         self.claim = claim
@@ -245,6 +250,7 @@ class CoreWatch:
         self.unpinned = 0  # times the pinning was dropped for load
         self.repinned = 0
         self.active = enabled() and (role != "slave" or claim.cpu is not None)
+        self.watch_load = watch_load  # False: the slave keeps its core whatever the load
         self._slave_gave_up = False  # the slave dropped its claim for load
         self._master_pinned = False
 
@@ -255,7 +261,9 @@ class CoreWatch:
         if not enabled():
             return "tick core: left alone (MMT_TICK_CORE=0 or not available here)"
         try:
-            return self._master() or "tick core: no core claimed, threads left to the scheduler"
+            note = self._master()
+            self.repinned = 0  # counted from here on
+            return note or "tick core: no core claimed, threads left to the scheduler"
         except OSError as err:
             self.active = False
             return f"tick core: left alone ({err.strerror})"
@@ -274,6 +282,8 @@ class CoreWatch:
         return self._master()
 
     def _slave(self, frac: float) -> str | None:
+        if not self.watch_load:
+            return None
         if not self._slave_gave_up:
             if frac <= UNPIN_WAIT:
                 return None
