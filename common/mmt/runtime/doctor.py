@@ -4,8 +4,9 @@ Like ``cyclictest``, for this use. Three measurements, in this order, in one pro
 realtime settings the nodes apply (:func:`mmt.runtime.rt_tuning.tune_process`):
 
 1. **standalone tick**: the work (one node's real tick, or both nodes' ticks back to back)
-   run unpaced for ``standalone_ticks`` ticks: the median and p99 compute time of each part,
-   the figure a node's benchmark gives.
+   run unpaced for ``standalone_ticks`` ticks, start-up objects frozen out of the collector
+   as in a lockstep loop (:meth:`IdleGC.freeze_startup`): the median and p99 compute time
+   of each part, the figure a node's benchmark gives.
 2. **bare loop**: :func:`mmt.runtime.clock.measure_bare_loop` for ``seconds``: the late ticks
    this machine produces with no work at all (its own stalls).
 3. **paced loop**: the same work paced by :class:`mmt.runtime.clock.RealtimeClock` at 1/dt for
@@ -193,7 +194,15 @@ def run_doctor(
     yield_s = wait_yield_s(role)
     tuning.append(wait_notice(yield_s))
     n = len(part_names)
-    standalone = _timed(work, standalone_ticks, 0, n)
+    # standalone as a lockstep loop runs: start-up objects frozen out of the collector
+    # (IdleGC.freeze_startup). Unfrozen, the collections rescanned the models built for
+    # ``work``: 250 of paper_session's 15 500 slave ticks over 1 ms, 25 frozen
+    frozen = IdleGC()
+    frozen.freeze_startup()
+    try:
+        standalone = _timed(work, standalone_ticks, 0, n)
+    finally:
+        frozen.stop()
     bare = measure_bare_loop(seconds, dt_s)
     gc_policy = IdleGC()
     clock = RealtimeClock(dt_s, idle=gc_policy, yield_s=yield_s)
