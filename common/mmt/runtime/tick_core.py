@@ -160,10 +160,11 @@ class CoreClaim:
         allowed CPUs; the notice of what was done."""
         if self.cpu is None or self.root is None:
             return self.notice
-        rest = set(self.allowed) - {self.cpu} - claimed_by_others(self.allowed, self.root, self.cpu)
-        if not rest:  # every other CPU claimed meanwhile: share the allowed ones
-            rest = set(self.allowed) - {self.cpu}
         try:
+            others = claimed_by_others(self.allowed, self.root, self.cpu)
+            rest = set(self.allowed) - {self.cpu} - others
+            if not rest:  # every other CPU claimed meanwhile: share the allowed ones
+                rest = set(self.allowed) - {self.cpu}
             n = _pin_all({self.cpu}, rest)
         except OSError as err:
             self.release()
@@ -277,9 +278,11 @@ class CoreWatch:
         if wait is None or last is None:
             return None
         frac = (wait - last) / self.period_s
-        if self.role == "slave":
-            return self._slave(frac)
-        return self._master()
+        try:
+            return self._slave(frac) if self.role == "slave" else self._master()
+        except OSError as err:  # never a failure of the loop: stop watching
+            self.active = False
+            return f"tick core: no longer watched ({err.strerror})"
 
     def _slave(self, frac: float) -> str | None:
         if not self.watch_load:
