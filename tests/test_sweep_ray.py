@@ -65,8 +65,21 @@ POINTS = tuple(f"{c}_{r:05d}ms_s3" for c in ("mmt", "admittance_ff") for r in (0
 
 #: fields that measure the wall clock (time taken), not the run
 #: wall-clock, CPU time, and the lockstep wait's poll counters (how many waits the
-#: yield-poll caught depends on the scheduler, not on the run's telemetry)
-WALL_KEYS = {"wall_s", "loop_s", "loop_cpu_s", "speed_factor", "compute_s", "lockstep_spin"}
+#: yield-poll caught depends on the scheduler, not on the run's telemetry); the tick core
+#: (mmt.runtime.tick_core): which core the slave got, and whether the load took it away,
+#: depends on the other runs and programs at the time, and so does the run-queue wait
+WALL_KEYS = {
+    "wall_s",
+    "loop_s",
+    "loop_cpu_s",
+    "speed_factor",
+    "compute_s",
+    "lockstep_spin",
+    "tick_core",
+    "tick_core_unpinned",
+    "tick_core_repinned",
+    "run_queue_wait_frac",
+}
 #: end-of-run transport counters and the traffic figures made of them: at a round trip
 #: > 0 the frames still in flight when a node exits vary from run to run, between two
 #: local-pool runs as much as between the backends (measured: msgs_rx 1786 vs 1800 for

@@ -46,6 +46,14 @@ def test_two_cpus_two_runs_only_the_first_slave_pins(tmp_path: Path) -> None:
         second.release()
 
 
+def test_by_default_lockstep_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert tick_core.wanted("lockstep") and not tick_core.wanted("realtime")
+    monkeypatch.setenv("MMT_TICK_CORE", "1")
+    assert tick_core.wanted("lockstep") and tick_core.wanted("realtime")
+    monkeypatch.setenv("MMT_TICK_CORE", "0")
+    assert not tick_core.wanted("lockstep") and not tick_core.wanted("realtime")
+
+
 def test_one_cpu_and_mmt_tick_core_0_claim_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -43,6 +43,7 @@ from mmt.runtime.clock import RealtimeClock, measure_bare_loop
 from mmt.runtime.rt_tuning import IdleGC, tune_process, wait_notice, wait_yield_s
 from mmt.runtime.telemetry import TelemetryStore
 from mmt.runtime.tick_core import CoreClaim, CoreWatch, claim_core, run_queue_wait_s
+from mmt.runtime.tick_core import wanted as tick_core_wanted
 from mmt.transport.delay import DelayConfig
 from mmt.transport.messages import SCHEMA_VERSION, Hello, Message
 from mmt.transport.peer import Peer
@@ -225,7 +226,9 @@ def run_loop(
         result.outcome = "handshake_failed"
         # the slave's tick thread gets a core of its own (mmt.runtime.tick_core): claimed
         # before the handshake, so the master sees the claim once it is connected
-        own_core = clock == "lockstep" or os.environ.get("MMT_RT_TUNE", "1") != "0"
+        own_core = tick_core_wanted(clock) and (
+            clock == "lockstep" or os.environ.get("MMT_RT_TUNE", "1") != "0"
+        )
         if own_core and role == "slave":
             claim = claim_core()
         peer.handshake(hello, handshake_timeout_s)

@@ -22,8 +22,9 @@ never a failure. Reasons:
 - **CPU affinity**: only with at least 4 CPUs, each role on its own core (slave the last,
   master the one before). With fewer, pinning a whole process would stop the scheduler
   moving a node off a core that another process occupies, so it is left alone (reported);
-  instead the slave's tick thread alone gets a core, while the machine is quiet
-  (:mod:`mmt.runtime.tick_core`, after the handshake, in both clocks).
+  the slave's tick thread alone can get a core instead (:mod:`mmt.runtime.tick_core`: by
+  default in lockstep only, where it was measured faster; in realtime with
+  ``MMT_TICK_CORE=1``, where it measured more late ticks under load).
 - **garbage collector** (:class:`IdleGC`): the objects of start-up (models, modules) are
   frozen out of the collector (``gc.freeze``), automatic collection is off during the loop,
   and the young generation is collected in a tick's slack (the clock's ``idle`` hook) once
@@ -176,7 +177,7 @@ def _affinity(role: str) -> str:
         n = len(cpus)
         return (
             f"CPU affinity: process not pinned ({n} CPUs: the scheduler may move a node off a"
-            " busy core; the slave's tick thread claims a core of its own, mmt.runtime.tick_core)"
+            " busy core; MMT_TICK_CORE=1 gives the slave's tick thread a core of its own)"
         )
     cpu = cpus[-1] if role == "slave" else cpus[-2]
     try:

@@ -1,15 +1,14 @@
 """A core of its own for the slave's tick thread; everything else of both nodes off it.
 
-Why (issue 16, measured on this 2-core VM, ``steel_plate``, 6 s, load ≈ 1): in lockstep at
-zero delay the two nodes play ping-pong, so only one thread has work at any moment, yet the
-slave's tick ran at 242 µs (mean) against 171–180 µs when it never waits (25 ms one way,
-pipelined). While the slave waited for the master's reply, the scheduler ran the master,
-Zenoh's receive and transmit threads of both processes and the slave's own on the slave's
-core; each evicted the tick's caches and branch history (the "sleep inflation" that
-``mmt doctor`` measures for a sleeping loop). With the slave's tick thread alone on one core
-and every other thread of both nodes on the rest, the slave's tick is 192 µs and the loop
-0.49 ms a tick instead of 0.62 ms (2.0× real time instead of 1.6×). In realtime the slave's
-tick median went from 266–269 µs to 226–244 µs and its p99 from 435–484 µs to 350–405 µs.
+Why (issue 16, lockstep; measured on this 2-core VM, ``steel_plate``, 6 s, load ≈ 1): in
+lockstep at zero delay the two nodes play ping-pong, so only one thread has work at any
+moment. Yet the slave's tick ran at 242 µs (mean), against 171–180 µs when it never waits
+(25 ms one way, pipelined). While the slave waited for the master's reply, the scheduler
+ran the master, Zenoh's receive and transmit threads of both processes and the slave's own
+on the slave's core; each evicted the tick's caches and branch history (the "sleep
+inflation" that ``mmt doctor`` measures for a sleeping loop). With the slave's tick thread
+alone on one core and every other thread of both nodes on the rest, the slave's tick is
+192 µs, and the loop 0.49 ms a tick instead of 0.62 ms (2.0× real time instead of 1.6×).
 
 How:
 
@@ -44,6 +43,15 @@ How:
   other. Measured: a realtime session's slave released its core at load 2.6 with 12 %
   queued.
 
+**Realtime: off unless ``MMT_TICK_CORE=1``.** Under ``SCHED_FIFO`` the pinned slave's tick
+got faster: in ``paper_session`` at load 2.3–2.9 the median went from 336–344 to 216–243 µs
+and the p99 from 559–641 to 366–560 µs. But its late ticks, the figure a person on the
+device feels, grew under load. At load 4–5, in 3 interleaved pairs, they were 207, 159 and
+99 against 100, 145 and 55 of 15 500 ticks unpinned. Once, in a clean-clone CI at load ≈ 9,
+they reached 180, over the 1 % bound. The cause was not found: the slave's own core does
+not let it escape a stall of that vCPU, and its Zenoh threads queue behind the master's
+real-time threads on the other one.
+
 Not done when fewer than 2 CPUs are allowed, when ``MMT_TICK_CORE=0``, where the OS has
 no ``sched_setaffinity`` or ``flock``, or (realtime) when ``MMT_RT_TUNE=0``. Each case is a
 one-line notice, never a failure. Lockstep behaviour does not change: a lockstep run is the
@@ -70,6 +78,7 @@ __all__ = [
     "claims_dir",
     "enabled",
     "run_queue_wait_s",
+    "wanted",
 ]
 
 WATCH_PERIOD_S = 0.5  # how often a node looks at its threads' run-queue wait
@@ -81,6 +90,15 @@ try:  # POSIX only
     import fcntl
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
+
+
+def wanted(clock: str) -> bool:
+    """Whether a node on ``clock`` uses the tick core: ``MMT_TICK_CORE=1`` in both clocks,
+    ``0`` in neither, unset (or ``auto``) in lockstep only (module doc, "realtime")."""
+    mode = os.environ.get("MMT_TICK_CORE", "auto").strip()
+    if mode == "0":
+        return False
+    return mode == "1" or clock == "lockstep"
 
 
 def enabled() -> bool:
