@@ -47,6 +47,10 @@ MAX_FRAME_MSGS = 4096
 # one message entry of a frame: (due tick, creation wall time s, encoded message)
 FrameEntry = tuple[int, float, bytes]
 
+#: ``msgpack.packb(obj, use_bin_type=True)`` without a Packer per call (as
+#: :func:`mmt.transport.messages.encode`)
+_PACK = msgpack.Packer(use_bin_type=True).pack
+
 
 @dataclasses.dataclass(frozen=True)
 class Frame:
@@ -74,10 +78,7 @@ def pack_frame(
     sent_ticks: Sequence[int],
 ) -> bytes:
     """The wire form (msgpack packs tuples as arrays: no per-entry list copies)."""
-    data: bytes = msgpack.packb(
-        ["F", LINK_VERSION, nonce, watermark, ticks, sent_wall_s, body, sent_ticks],
-        use_bin_type=True,
-    )
+    data: bytes = _PACK(["F", LINK_VERSION, nonce, watermark, ticks, sent_wall_s, body, sent_ticks])
     return data
 
 

@@ -410,6 +410,11 @@ _FIELDS_OF: dict[type[Any], operator.attrgetter[Any]] = {
     c: operator.attrgetter(*names) for c, names in _FIELD_NAMES.items()
 }
 _ND = np.ndarray
+#: ``msgpack.packb(obj, use_bin_type=True)`` without building a Packer (and its buffer) per
+#: call: the same bytes. One shared Packer is safe: ``pack`` runs in C holding the GIL (no
+#: Python code runs inside it for these types) and resets its buffer after every call, also
+#: after an error
+_PACK = msgpack.Packer(use_bin_type=True).pack
 
 
 def encode(msg: Message) -> bytes:
@@ -424,10 +429,10 @@ def encode(msg: Message) -> bytes:
         (v.tolist() if v.ndim == 1 else v.ravel().tolist()) if isinstance(v, _ND) else v
         for v in _FIELDS_OF[type(msg)](msg)
     ]
-    data = msgpack.packb([msg.TAG, SCHEMA_VERSION, values], use_bin_type=True)
+    data: bytes = _PACK([msg.TAG, SCHEMA_VERSION, values])
     if len(data) > MAX_MESSAGE_BYTES:
         raise MessageError(f"{msg.TAG}: encoded size {len(data)} > {MAX_MESSAGE_BYTES}")
-    return bytes(data)
+    return data
 
 
 # ----------------------------------------------------------------------------- decode
