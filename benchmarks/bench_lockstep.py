@@ -13,7 +13,8 @@ nodes' threads waited runnable for a CPU (``run_queue_wait_frac``: near 0 on a q
 
 ``--tick-core both`` runs every point twice, interleaved, with the slave's tick thread on a
 core of its own (``mmt.runtime.tick_core``, the default) and with ``MMT_TICK_CORE=0``, and
-prints the ratio of the two loop speeds.
+prints the ratio of the two loop speeds; ``released``: in how many runs the slave dropped its
+core because the machine was busy (its threads queued for a CPU, ``CoreWatch``).
 
     python benchmarks/bench_lockstep.py [--delays-ms 0,5,25,50] [--duration 6] [--tick-core both]
 """
@@ -46,7 +47,7 @@ def main() -> None:
     print(
         f"{'one-way delay':>14} {'core':>4} {'sim s':>6} {'run s':>6} {'loop s':>7}"
         f" {'× real time (loop)':>19} {'(whole run)':>12} {'CPU s/sim s slave+master':>25}"
-        f" {'tick compute median slave / master':>35} {'queued':>7}"
+        f" {'tick compute median slave / master':>35} {'queued':>7} {'released':>8}"
     )
     for d in (float(x) for x in args.delays_ms.split(",")):
         acc: dict[str, dict[str, list[float]]] = {m: {} for m in modes}
@@ -60,6 +61,7 @@ def main() -> None:
                 f" {a['wall']:>6.2f} {a['loop']:>7.2f} {a['factor']:>18.2f}×"
                 f" {a['whole']:>11.2f}× {a['cpu']:>25.2f}"
                 f" {a['c_s']:>22.0f} / {a['c_m']:.0f} µs {a['queued']:>7.2f}"
+                f" {sum(acc[mode]['released']):>5.0f}/{len(acc[mode]['released'])}"
             )
         if len(modes) == 2:
             on, off = (statistics.median(acc[m]["factor"]) for m in modes)
@@ -90,6 +92,8 @@ def _one_run(scn: ScenarioConfig, mode: str, acc: dict[str, dict[str, list[float
         "c_s": med["slave"],
         "c_m": med["master"],
         "queued": sum(queued) if None not in queued else float("nan"),
+        # runs in which the slave dropped its core for load (CoreWatch)
+        "released": float(node.get("extra", {}).get("tick_core_unpinned", 0) > 0),
     }
     for k, v in row.items():
         acc[mode].setdefault(k, []).append(v)
