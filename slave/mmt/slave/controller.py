@@ -279,6 +279,10 @@ class TorqueSaturation:
     joint to exactly ±τ_max,i, so "at the rating" is |τ_i| = τ_max,i, checked over every
     substep of a tick (``observe_tick``). Without the clamp (limits off) the same count is
     of ticks at or above the rating.
+
+    ``peak_abs_Nm`` is a fresh array each tick; ``saturated`` and ``ticks`` are read-only
+    and replaced (never written in place) when they change, i.e. only at a saturation:
+    a tick's result can hold all three without a copy.
     """
 
     limit_Nm: np.ndarray
@@ -288,24 +292,42 @@ class TorqueSaturation:
 
     def __post_init__(self) -> None:
         self.limit_Nm = np.asarray(self.limit_Nm, dtype=float)
-        self.ticks = np.zeros(7, dtype=np.int64)
-        self.peak_abs_Nm = np.zeros(7)
-        self.saturated = np.zeros(7, dtype=bool)
+        self._limit_l: list[float] = self.limit_Nm.tolist()
+        self._any_saturated = False
+        self.reset()
 
     def observe_tick(self, tau_Nm: np.ndarray) -> None:
         """One tick: its substep torques (n_substeps, 7), scratch (overwritten). The peak
         is the substeps' maximum |τ| per joint (a NaN passes through), two numpy calls per
         tick instead of two per substep; then the tick is counted where it reached the
-        rating."""
+        rating (the comparisons on plain floats, NaN comparing False as in numpy's
+        ``greater_equal``: the flags and counts change only at a saturation)."""
         np.abs(tau_Nm, out=tau_Nm)
-        np.maximum.reduce(tau_Nm, axis=0, out=self.peak_abs_Nm)
-        np.greater_equal(self.peak_abs_Nm, self.limit_Nm, out=self.saturated)
-        self.ticks += self.saturated
+        peak = np.maximum.reduce(tau_Nm, axis=0)
+        self.peak_abs_Nm = peak
+        pk, lim = peak.tolist(), self._limit_l
+        for i in range(7):
+            if pk[i] >= lim[i]:
+                break
+        else:  # no joint at its rating (the usual tick)
+            if self._any_saturated:
+                self.saturated = _read_only(np.zeros(7, dtype=bool))
+                self._any_saturated = False
+            return
+        self.saturated = _read_only(np.array([pk[i] >= lim[i] for i in range(7)]))
+        self._any_saturated = True
+        self.ticks = _read_only(self.ticks + self.saturated)
 
     def reset(self) -> None:
-        self.ticks[:] = 0
-        self.saturated[:] = False
-        self.peak_abs_Nm[:] = 0.0
+        self.ticks = _read_only(np.zeros(7, dtype=np.int64))
+        self.saturated = _read_only(np.zeros(7, dtype=bool))
+        self._any_saturated = False
+        self.peak_abs_Nm = np.zeros(7)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 class DifferentialIK:
@@ -319,6 +341,7 @@ class DifferentialIK:
         self._lam2 = config.ik_damping**2
         self._k_null = config.nullspace_gain_per_s
         self._q_post = np.array(config.q_posture_rad)
+        self._q_post_l: list[float] = self._q_post.tolist()
         margin = config.joint_limit_margin_rad
         self._q_lo = models.q_lower_rad + margin
         self._q_hi = models.q_upper_rad - margin
@@ -326,6 +349,8 @@ class DifferentialIK:
         self._inv_dq_max = 1.0 / (self._qd_max * self._dt)
         self._inv_dq_max_l: list[float] = self._inv_dq_max.tolist()
         self._neg_qd_max = -self._qd_max
+        self._qd_max_l: list[float] = self._qd_max.tolist()
+        self._neg_qd_max_l: list[float] = self._neg_qd_max.tolist()
         self._q_lo_l: list[float] = self._q_lo.tolist()
         self._q_hi_l: list[float] = self._q_hi.tolist()
         self._k_null_dt = self._k_null * self._dt
@@ -364,23 +389,29 @@ class DifferentialIK:
     ) -> None:
         """Advance ``q_ref_rad`` / ``qd_ref_rad_per_s`` by one control tick.
 
-        The 7-vector clamps run on Python floats in one pass (the same comparisons and
-        products as their numpy form, element for element); the matrix products stay numpy.
+        The 7-vector arithmetic and clamps run on Python floats in one pass (the same
+        operations, comparisons and products as their numpy form, element for element);
+        the matrix products stay numpy.
         """
         m, d = self._m.pin_model, self._m.pin_data
         q = self.q_ref_rad
+        q_l: list[float] = q.tolist()
         e = self.pose_error(q, p_des_m, R_des)
         J = pin.getFrameJacobian(m, d, self._fid, pin.LOCAL_WORLD_ALIGNED)
         # J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹, applied through one Cholesky factor (MuJoCo's, no inverse)
         A = J.dot(J.T)  # ``.dot``: the same BLAS product as ``@``, less call overhead
         A += self._lam2_eye6
         mujoco.mju_cholFactor(A, 0.0)
-        null = (self._q_post - q) * self._k_null_dt  # k_null (q_posture − q_ref) dt
+        # k_null (q_posture − q_ref) dt, per element as numpy's (q_post − q)·(k_null dt)
+        k_dt, q_post = self._k_null_dt, self._q_post_l
+        null_l = [(q_post[i] - q_l[i]) * k_dt for i in range(7)]
         y = self._y6
-        mujoco.mju_cholSolve(y, A, e - J.dot(null))
-        dq = J.T.dot(y) + null  # Δq = J⁺ e + (I − J⁺J) k_null (q_posture − q_ref) dt
-        dq_l = dq.tolist()
-        # max_i |Δq_i| / (qd_max_i dt) as numpy's maximum.reduce, NaN passing through
+        mujoco.mju_cholSolve(y, A, e - J.dot(np.array(null_l)))
+        # Δq = J⁺ e + (I − J⁺J) k_null (q_posture − q_ref) dt = J⁺(e − J null) + null, the
+        # sum per element as numpy's; max_i |Δq_i| / (qd_max_i dt) as numpy's
+        # maximum.reduce, NaN passing through
+        jy_l = J.T.dot(y).tolist()
+        dq_l = [jy_l[i] + null_l[i] for i in range(7)]
         ratio = 0.0
         for i, x in enumerate(dq_l):
             r = abs(x) * self._inv_dq_max_l[i]
@@ -396,7 +427,7 @@ class DifferentialIK:
         lo_hit: list[bool] = []
         hi_hit: list[bool] = []
         at_limit = clipped = False
-        for qi, dqi, lo, hi in zip(q.tolist(), dq_l, self._q_lo_l, self._q_hi_l, strict=True):
+        for qi, dqi, lo, hi in zip(q_l, dq_l, self._q_lo_l, self._q_hi_l, strict=True):
             qn = qi + dqi
             # np.minimum(np.maximum(qn, lo), hi), NaN passing through as in numpy
             qc = lo if qn < lo else qn
@@ -416,16 +447,20 @@ class DifferentialIK:
         twist[:3] = v_des_m_per_s
         twist[3:] = omega_des_rad_per_s
         mujoco.mju_cholSolve(y, A, twist)
-        qd = J.T.dot(y)  # qd_ref = J⁺ [v_des ; ω_des]
-        np.maximum(qd, self._neg_qd_max, out=qd)
-        np.minimum(qd, self._qd_max, out=qd)
-        if at_limit:
-            qd_l = qd.tolist()
-            for i in range(7):
-                if (lo_hit[i] and qd_l[i] < 0) or (hi_hit[i] and qd_l[i] > 0):
-                    qd[i] = 0.0
+        qd_l: list[float] = J.T.dot(y).tolist()  # qd_ref = J⁺ [v_des ; ω_des]
+        lo_qd, hi_qd = self._neg_qd_max_l, self._qd_max_l
+        for i in range(7):
+            x = qd_l[i]
+            # np.minimum(np.maximum(x, −qd_max), qd_max), NaN passing through as in numpy
+            if x < lo_qd[i]:
+                x = lo_qd[i]
+            if x > hi_qd[i]:
+                x = hi_qd[i]
+            if at_limit and ((lo_hit[i] and x < 0) or (hi_hit[i] and x > 0)):
+                x = 0.0
+            qd_l[i] = x
         self.q_ref_rad = np.array(q_clip)
-        self.qd_ref_rad_per_s = qd
+        self.qd_ref_rad_per_s = np.array(qd_l)
 
 
 @dataclass
@@ -452,9 +487,11 @@ class JointServo:
         M_ii = np.diag(M)[self.models.dof_adr]
         self.kv = 2.0 * self.config.damping_ratio * np.sqrt(self.kp * M_ii)
         self._kv_over_kp = self.kv / self.kp
+        self._kv_over_kp_l: list[float] = self._kv_over_kp.tolist()
         self._inv_tick_s = 1.0 / self.config.control_dt_s
         self._ctrl = md.ctrl[:7]  # views into MuJoCo's control and activation vectors
         self._act = md.act[:7]
+        self._ctrl_mv = memoryview(self._ctrl)  # item writes without numpy's indexing
         for i in range(7):
             mm.actuator_gainprm[i, 0] = self.kp[i]
             mm.actuator_biasprm[i, :3] = (0.0, -self.kp[i], -self.kv[i])
@@ -465,8 +502,12 @@ class JointServo:
         Without the ramp the reference would be a staircase at 1 kHz and the stiff servo
         would jerk the tool every tick (acceleration spikes the wrist sensor would see).
         """
-        target = q_ref_rad + self._kv_over_kp * qd_ref_rad_per_s
-        self._ctrl[:] = (target - self._act) * self._inv_tick_s
+        # per element as numpy's (q_ref + (kv/kp)·qd_ref − a)·(1/T), on plain floats (four
+        # ufunc calls and an indexed write cost more than the 7-vector arithmetic)
+        q, qd, a = q_ref_rad.tolist(), qd_ref_rad_per_s.tolist(), self._act.tolist()
+        c, inv, ctrl = self._kv_over_kp_l, self._inv_tick_s, self._ctrl_mv
+        for i in range(7):
+            ctrl[i] = (q[i] + c[i] * qd[i] - a[i]) * inv
 
     def jump(self, q_ref_rad: np.ndarray) -> None:
         """Set the reference without a ramp (resets)."""

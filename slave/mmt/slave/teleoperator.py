@@ -358,9 +358,9 @@ class Teleoperator:
             clamp_counts=self.counters.as_array(),
             force_limited=force_limited,
             tau_joint_Nm=tau.copy(),
-            tau_peak_Nm=torque.peak_abs_Nm.copy(),
-            torque_saturated=torque.saturated.copy(),
-            saturation_ticks=torque.ticks.copy(),
+            tau_peak_Nm=torque.peak_abs_Nm,  # (fresh, or read-only: TorqueSaturation)
+            torque_saturated=torque.saturated,
+            saturation_ticks=torque.ticks,
         )
 
     def _estimate(self, p_W_tip_m: np.ndarray, f_env_N: np.ndarray) -> EstimatorOutput:
