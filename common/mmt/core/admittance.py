@@ -157,13 +157,12 @@ def quat_to_rotmat(q: VecLike) -> FloatArray:
     if not math.isfinite(n2) or n2 < 1e-18:
         raise ValueError("quaternion: zero or non-finite")
     s = 2.0 / n2
-    return np.array(
-        [
-            [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
-            [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
-            [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)],
-        ]
-    )
+    # one flat list, then the (3, 3) view: a nested list costs numpy a recursive scan
+    return np.array([
+        1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y),
+        s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x),
+        s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y),
+    ]).reshape(3, 3)  # fmt: skip
 
 
 def _coeffs(m: float, b: float, dt: float) -> tuple[float, float, float, float]:

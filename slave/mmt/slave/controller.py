@@ -361,13 +361,13 @@ class DifferentialIK:
         self._counters = counters
         self._e = np.zeros(6)
         self._e_p, self._e_r = self._e[:3], self._e[3:]
-        self.q_ref_rad = np.array(Q_HOME_RAD)
+        self.q_ref_rad = _read_only(np.array(Q_HOME_RAD))
         self.qd_ref_rad_per_s = np.zeros(7)
 
     def reset(self, q_rad: np.ndarray) -> None:
         """Restart the reference at ``q_rad`` with zero velocity."""
-        self.q_ref_rad = np.minimum(
-            np.maximum(np.array(q_rad, dtype=float), self._q_lo), self._q_hi
+        self.q_ref_rad = _read_only(
+            np.minimum(np.maximum(np.array(q_rad, dtype=float), self._q_lo), self._q_hi)
         )
         self.qd_ref_rad_per_s = np.zeros(7)
 
@@ -459,7 +459,7 @@ class DifferentialIK:
             if at_limit and ((lo_hit[i] and x < 0) or (hi_hit[i] and x > 0)):
                 x = 0.0
             qd_l[i] = x
-        self.q_ref_rad = np.array(q_clip)
+        self.q_ref_rad = _read_only(np.array(q_clip))  # (a tick's result holds it as is)
         self.qd_ref_rad_per_s = np.array(qd_l)
 
 

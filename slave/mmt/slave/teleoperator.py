@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import mujoco
 import numpy as np
@@ -122,6 +122,19 @@ class SlaveStep(NamedTuple):
     saturation_ticks: np.ndarray
 
 
+def _f64_vec(x: np.ndarray, n: int) -> np.ndarray:
+    """``np.asarray(x, dtype=float64).reshape(n)``; an array that already is one is
+    returned as it is (the same elements, without two calls' worth of numpy overhead)."""
+    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == (n,):
+        return x
+    return np.asarray(x, dtype=_F64).reshape(n)
+
+
+def _f64_view(a: np.ndarray) -> memoryview[float]:
+    """A memoryview of a float64 array's own buffer (writes through it write the array)."""
+    return cast("memoryview[float]", a.data)
+
+
 def rot_to_quat(R: np.ndarray) -> np.ndarray:
     """w, x, y, z quaternion (w ≥ 0) of a rotation matrix."""
     q = np.empty(4)
@@ -162,6 +175,11 @@ class Teleoperator:
         #: the arm joint torques of each substep of a tick (TorqueSaturation.observe_tick)
         self._tau_sub = np.zeros((self.n_substeps, 7))
         self._tau_rows = list(self._tau_sub)
+        # memoryviews of the same buffers: a row copy or an item write through one skips
+        # numpy's indexing machinery (3-4x cheaper at 6-7 elements, the same bytes)
+        self._tau_row_mvs = [_f64_view(r) for r in self._tau_rows]
+        self._tau_mv = _f64_view(self._tau_view)
+        self._xfrc_mv = _f64_view(self._tool_xfrc)
         # MuJoCo's sensors (wrist F/T, accelerometers) in a tick's last substep only: they
         # are read once per tick, after it, and feed nothing back into the dynamics (each
         # reading is a function of that substep's state alone: no sensor history here)
@@ -170,8 +188,10 @@ class Teleoperator:
         self._flags = int(mm.opt.disableflags)
         sensor_off = int(mujoco.mjtDisableBit.mjDSBL_SENSOR) if mm.nhistory == 0 else 0
         self._flags_no_sensor = self._flags | sensor_off
-        self._last_row = self._tau_rows[-1]
+        self._last_row = self._tau_row_mvs[-1]
         self.counters = ClampCounters()
+        self._clamp_key: tuple[int, int, int, int] | None = None
+        self._clamp_arr = self.counters.as_array()
         self._limiter = CommandLimiter(cc, self.counters)
         self._ik = DifferentialIK(self.models, cc, self.counters)
         self._servo = JointServo(self.models, cc)
@@ -249,19 +269,21 @@ class Teleoperator:
         """One 1 kHz tick towards the desired tool-tip pose and velocity (world axes)."""
         m = self.models
         mm, d = m.mj_model, m.mj_data
-        p_des = np.asarray(p_W_tip_des_m, dtype=_F64).reshape(3)
-        quat_des = np.asarray(quat_W_tool_des_wxyz, dtype=_F64).reshape(4)
-        v_des = np.asarray(v_des_m_per_s, dtype=_F64).reshape(3)
-        w_des = np.asarray(omega_des_rad_per_s, dtype=_F64).reshape(3)
+        p_des = _f64_vec(p_W_tip_des_m, 3)
+        quat_des = _f64_vec(quat_W_tool_des_wxyz, 4)
+        v_des = _f64_vec(v_des_m_per_s, 3)
+        w_des = _f64_vec(omega_des_rad_per_s, 3)
         # one check for all four: a sum is finite iff every element is (barring overflow of
         # absurd values, which are then treated like non-finite ones: hold)
+        quat_l = quat_des.tolist()  # (quat_to_rotmat reads a list's items cheaper)
         if not math.isfinite(
-            sum(p_des.tolist()) + sum(quat_des.tolist()) + sum(v_des.tolist()) + sum(w_des.tolist())
+            sum(p_des.tolist()) + sum(quat_l) + sum(v_des.tolist()) + sum(w_des.tolist())
         ):
             p_des, quat_des = self._last_cmd_p, self._last_cmd_quat
             v_des = w_des = np.zeros(3)
+            quat_l = quat_des.tolist()
         try:
-            R_des = quat_to_rotmat(quat_des)
+            R_des = quat_to_rotmat(quat_l)
         except ValueError:
             quat_des = self._last_cmd_quat
             R_des = quat_to_rotmat(quat_des)
@@ -275,8 +297,9 @@ class Teleoperator:
         f_true = (0.0, 0.0, 0.0)
         tip = m.tip_site_id
         tip_xpos, tool_xipos, xfrc_tool = self._tip_xpos, self._tool_xipos, self._tool_xfrc
+        xfrc_mv = self._xfrc_mv
         vel6, force_xyz = self._vel6, self.scene.force_xyz
-        torque, tau, tau_rows = self.torque, self._tau_view, self._tau_rows
+        torque, tau, tau_rows = self.torque, self._tau_mv, self._tau_row_mvs
         opt, flags, last_row = self._mj_opt, self._flags, self._last_row
         # far from every object no contact force can arise this tick: plain substeps (what
         # the loop below does with zero force, bit for bit)
@@ -310,14 +333,12 @@ class Teleoperator:
                     f_true = fx, fy, fz = force_xyz(px, py, pz, vx, vy, vz)
                     cx, cy, cz = tool_xipos.tolist()
                     rx, ry, rz = px - cx, py - cy, pz - cz
-                    xfrc_tool[:] = (
-                        fx,
-                        fy,
-                        fz,
-                        ry * fz - rz * fy,
-                        rz * fx - rx * fz,
-                        rx * fy - ry * fx,
-                    )
+                    xfrc_mv[0] = fx
+                    xfrc_mv[1] = fy
+                    xfrc_mv[2] = fz
+                    xfrc_mv[3] = ry * fz - rz * fy
+                    xfrc_mv[4] = rz * fx - rx * fz
+                    xfrc_mv[5] = rx * fy - ry * fx
                     _mj_step2(mm, d)
                     row[:] = tau
         finally:
@@ -344,7 +365,7 @@ class Teleoperator:
             t_s=(self.tick - 1) * self.dt_s,
             q_rad=q,
             qd_rad_per_s=qd,
-            q_ref_rad=self._ik.q_ref_rad.copy(),
+            q_ref_rad=self._ik.q_ref_rad,  # (fresh and read-only: DifferentialIK)
             p_W_tip_m=p_fk,
             quat_W_tool_wxyz=quat_fk,
             p_W_tip_true_m=p_true,
@@ -355,13 +376,24 @@ class Teleoperator:
             contact_object=self.scene.contact_object,
             penetration_true_m=self.scene.penetration_m,
             estimate=est,
-            clamp_counts=self.counters.as_array(),
+            clamp_counts=self._clamp_counts(),
             force_limited=force_limited,
-            tau_joint_Nm=tau.copy(),
+            tau_joint_Nm=self._tau_view.copy(),
             tau_peak_Nm=torque.peak_abs_Nm,  # (fresh, or read-only: TorqueSaturation)
             torque_saturated=torque.saturated,
             saturation_ticks=torque.ticks,
         )
+
+    def _clamp_counts(self) -> np.ndarray:
+        """``counters.as_array()``, read-only, rebuilt only when a count changed (a clamp
+        is an event: the ticks in between share one array)."""
+        c = self.counters
+        key = (c.workspace, c.joint_position, c.joint_velocity, c.contact_force)
+        if key != self._clamp_key:
+            a = c.as_array()
+            a.setflags(write=False)
+            self._clamp_arr, self._clamp_key = a, key
+        return self._clamp_arr
 
     def _estimate(self, p_W_tip_m: np.ndarray, f_env_N: np.ndarray) -> EstimatorOutput:
         """The one place the hybrid estimator is called."""
