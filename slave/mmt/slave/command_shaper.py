@@ -105,6 +105,7 @@ from mmt.core.configio import require_nonnegative, require_positive
 __all__ = ["EXTRAPOLATE_S", "CommandLike", "CommandShaper", "ShaperConfig"]
 
 F64 = npt.NDArray[np.float64]
+_F64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -307,7 +308,9 @@ class CommandShaper:
         if age == 0.0:
             return c.p_W_tip_m, c.v_W_tip_m_per_s
         # stage 1: p_n + v_n·clip((k − D̂ − n)T, ±h), or eq. (S2) p_s + v_s·clip((τ − s)T, ±h)
-        return c.p_W_tip_m + c.v_W_tip_m_per_s * (age * self.dt_s), c.v_W_tip_m_per_s
+        # (per element as numpy's p + v·(age T), on plain floats)
+        p, v, t = c.p_W_tip_m.tolist(), c.v_W_tip_m_per_s.tolist(), age * self.dt_s
+        return np.array([p[0] + v[0] * t, p[1] + v[1] * t, p[2] + v[2] * t]), c.v_W_tip_m_per_s
 
     # ------------------------------------------------------------------ stage 2
     def reset(self, p_W_tip_m: npt.ArrayLike, v_m_per_s: npt.ArrayLike | None = None) -> None:
@@ -344,7 +347,10 @@ class CommandShaper:
         self._hold_at = None
         if self._x is None:
             self.reset(r_m)
-        r = np.asarray(r_m, dtype=float).reshape(3).tolist()
+        if type(r_m) is np.ndarray and r_m.dtype is _F64 and r_m.shape == (3,):
+            r: list[float] = r_m.tolist()  # (what the general conversion gives it)
+        else:
+            r = np.asarray(r_m, dtype=float).reshape(3).tolist()
         x, v = self._step(r)
         if stop_dir is not None:
             for i in range(3):

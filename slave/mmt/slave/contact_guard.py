@@ -113,6 +113,20 @@ from mmt.core.perception import JND_FLOOR_N, JND_FRACTION
 
 __all__ = ["ContactGuard", "ContactGuardConfig"]
 
+_B8 = np.dtype(np.bool_)
+_I8 = np.dtype(np.int8)
+_F64 = np.dtype(np.float64)
+
+
+def _as_list(a: Any, dtype: np.dtype[Any], conv: type) -> list[Any]:
+    """``[conv(x) for x in np.asarray(a).tolist()]``; an array of ``dtype`` (the
+    estimator's and the messages' own) gives those Python values by ``tolist`` alone."""
+    arr = np.asarray(a)
+    if arr.dtype is dtype:
+        out: list[Any] = arr.tolist()
+        return out
+    return [conv(x) for x in arr.tolist()]
+
 
 @dataclass(frozen=True)
 class ContactGuardConfig:
@@ -218,9 +232,9 @@ class ContactGuard:
         clamped = False
         # plain Python values per axis (what int()/bool()/float() of the items give; numpy
         # scalar indexing costs more than the logic), converted once the first axis needs them
-        contact_l: list[bool] = [bool(c) for c in np.asarray(contact).tolist()]
-        dir_l: list[int] = [int(x) for x in np.asarray(direction).tolist()]
-        model_l: list[bool] = [bool(x) for x in np.asarray(master_has_model).tolist()]
+        contact_l: list[bool] = _as_list(contact, _B8, bool)
+        dir_l: list[int] = _as_list(direction, _I8, int)
+        model_l: list[bool] = _as_list(master_has_model, _B8, bool)
         vals: tuple[Any, ...] | None = None
         out_l: list[float] = out.tolist()
         lifted_l = [False, False, False]
@@ -251,17 +265,11 @@ class ContactGuard:
                 continue
             if vals is None:
                 vals = (
-                    [float(x) for x in np.asarray(f_meas_N).tolist()],
-                    [float(x) for x in np.asarray(p_tip_m).tolist()],
-                    None
-                    if confirmed is None
-                    else [bool(x) for x in np.asarray(confirmed).tolist()],
-                    None
-                    if penetration_m is None
-                    else [float(x) for x in np.asarray(penetration_m).tolist()],
-                    None
-                    if f_rendered_N is None
-                    else [float(x) for x in np.asarray(f_rendered_N).tolist()],
+                    _as_list(f_meas_N, _F64, float),
+                    _as_list(p_tip_m, _F64, float),
+                    None if confirmed is None else _as_list(confirmed, _B8, bool),
+                    None if penetration_m is None else _as_list(penetration_m, _F64, float),
+                    None if f_rendered_N is None else _as_list(f_rendered_N, _F64, float),
                 )
             f_l, tip_l, conf_l, pen_l, f_r_l = vals
             # a tentative contact (not yet confirmed) is held from a lower force
