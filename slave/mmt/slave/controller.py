@@ -361,6 +361,9 @@ class DifferentialIK:
         self._counters = counters
         self._e = np.zeros(6)
         self._e_p, self._e_r = self._e[:3], self._e[3:]
+        # memoryviews of the same buffers: copying a 3-vector into one skips numpy's
+        # indexing machinery (the same bytes)
+        self._e_r_mv, self._twist_mv = self._e_r.data, self._twist.data
         self.q_ref_rad = _read_only(np.array(Q_HOME_RAD))
         self.qd_ref_rad_per_s = np.zeros(7)
 
@@ -377,7 +380,7 @@ class DifferentialIK:
         pin.computeJointJacobians(m, d, q_rad)
         T = pin.updateFramePlacement(m, d, self._fid)  # = d.oMf[fid], without the lookup
         np.subtract(p_des_m, T.translation, out=self._e_p)
-        self._e_r[:] = pin.log3(R_des.dot(T.rotation.T))
+        self._e_r_mv[:] = memoryview(pin.log3(R_des.dot(T.rotation.T)))
         return self._e
 
     def step(
@@ -444,8 +447,13 @@ class DifferentialIK:
         if at_limit and clipped:
             self._counters.joint_position += 1
         twist = self._twist
-        twist[:3] = v_des_m_per_s
-        twist[3:] = omega_des_rad_per_s
+        try:  # float64 (3,) arrays (the teleoperator's): their bytes as they are
+            tw = self._twist_mv
+            tw[:3] = v_des_m_per_s.data
+            tw[3:] = omega_des_rad_per_s.data
+        except (AttributeError, TypeError, ValueError):  # anything else: numpy's conversion
+            twist[:3] = v_des_m_per_s
+            twist[3:] = omega_des_rad_per_s
         mujoco.mju_cholSolve(y, A, twist)
         qd_l: list[float] = J.T.dot(y).tolist()  # qd_ref = J⁺ [v_des ; ω_des]
         lo_qd, hi_qd = self._neg_qd_max_l, self._qd_max_l

@@ -209,6 +209,14 @@ class ContactScene:
         a = mat.maxwell_stiffness_N_per_m * self._dt / mat.maxwell_damping_Ns_per_m
         self._maxwell_s[i] = (self._maxwell_s[i] + a * depth) / (1.0 + a)
 
+    def holds_face(self) -> bool:
+        """True while some object holds the face the tip entered it by (in contact): then
+        :meth:`clear_of_objects` is False for any point and margin."""
+        for face in self._face:
+            if face is not None:
+                return True
+        return False
+
     def clear_of_objects(self, px: float, py: float, pz: float, margin_m: float) -> bool:
         """True if the point lies more than ``margin_m`` outside every object (per axis) and
         no object holds an entry face: no contact force is possible within that margin."""

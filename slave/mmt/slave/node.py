@@ -156,8 +156,11 @@ class SlaveNode:
         else:
             self.holding = False
             d = self.half.desired(k, cmd, prev)
-            p_held = np.asarray(prev.p_W_tip_cmd_m) if prev is not None else None
-            d = Desired(*self.reengage.shape(*d, p_held, self.tele.tip_pose))
+            if self.reengage.active:  # (engaged, shape passes d's own items through)
+                p_held = np.asarray(prev.p_W_tip_cmd_m) if prev is not None else None
+                d = Desired(*self.reengage.shape(*d, p_held, self.tele.tip_pose))
+            else:
+                self.reengage.shape(*d, None, self.tele.tip_pose)
             st = self.tele.step(*self.half.servo(d))  # MMT: the shaper's limiter, last
         self._step = st
         if prev is not None:  # power the channel delivers to the slave: −f(k−1)·Δp_cmd/dt

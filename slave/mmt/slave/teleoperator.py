@@ -302,15 +302,19 @@ class Teleoperator:
         torque, tau, tau_rows = self.torque, self._tau_mv, self._tau_row_mvs
         opt, flags, last_row = self._mj_opt, self._flags, self._last_row
         # far from every object no contact force can arise this tick: plain substeps (what
-        # the loop below does with zero force, bit for bit)
-        px, py, pz = tip_xpos.tolist()
-        _object_velocity(mm, d, _OBJ_SITE, tip, vel6, 0)
-        _, _, _, vx, vy, vz = vel6.tolist()
-        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        margin = FREE_MARGIN_M + FREE_SPEED_FACTOR * speed * self.dt_s
+        # the loop below does with zero force, bit for bit); through an object's face (in
+        # contact) the tip is never clear, whatever its speed: no velocity needed then
+        free = False
+        if not self.scene.holds_face():
+            px, py, pz = tip_xpos.tolist()
+            _object_velocity(mm, d, _OBJ_SITE, tip, vel6, 0)
+            _, _, _, vx, vy, vz = vel6.tolist()
+            speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+            margin = FREE_MARGIN_M + FREE_SPEED_FACTOR * speed * self.dt_s
+            free = self.scene.clear_of_objects(px, py, pz, margin)
         opt.disableflags = self._flags_no_sensor
         try:
-            if self.scene.clear_of_objects(px, py, pz, margin):
+            if free:
                 if self._xfrc_set:
                     xfrc_tool[:] = 0.0
                     self._xfrc_set = False
