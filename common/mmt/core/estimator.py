@@ -432,7 +432,7 @@ _exp = math.exp
 
 
 def _read_only(a: NDArray[Any]) -> NDArray[Any]:
-    a.flags.writeable = False
+    a.setflags(write=False)  # (half the cost of ``a.flags.writeable = False``)
     return a
 
 

@@ -172,6 +172,12 @@ class ContactScene:
         self._mat = [config.materials[o.material] for o in config.objects]
         self._boxes = list(zip(self._center, self._half, strict=True))
         self._zener = [m.law == "zener" for m in self._mat]  # only these have a state
+        self._zener_idx = [i for i, z in enumerate(self._zener) if z]
+        #: _relax's a = k_M dt / c_M per zener object (0 for the others), computed once
+        self._relax_a = [
+            m.maxwell_stiffness_N_per_m * physics_dt_s / m.maxwell_damping_Ns_per_m if z else 0.0
+            for m, z in zip(self._mat, self._zener, strict=True)
+        ]
         self._mu = [m.friction_coefficient for m in self._mat]
         self._v_eps2 = config.friction_velocity_m_per_s**2
         self._maxwell_s = [0.0] * len(config.objects)
@@ -239,10 +245,12 @@ class ContactScene:
         self.contact_object = -1
         self.penetration_m = 0.0
         self.penetration_rate_m_per_s = 0.0
-        for i in range(len(self._mat)):
-            if self._mat[i].law == "zener":
-                for _ in range(n_steps):
-                    self._relax(i, 0.0)
+        ms = self._maxwell_s
+        for i in self._zener_idx:  # n_steps × _relax(i, 0.0), written out
+            a, x = self._relax_a[i], ms[i]
+            for _ in range(n_steps):
+                x = (x + a * 0.0) / (1.0 + a)
+            ms[i] = x
 
     def force(self, p_W_tip_m: np.ndarray, v_W_tip_m_per_s: np.ndarray) -> np.ndarray:
         """Force (3,) on the tool at the tip [N, world axes]; advances zener states by dt."""
@@ -288,8 +296,9 @@ class ContactScene:
             else:
                 dx, dy, dz = hx - abs(rx), hy - abs(ry), hz - abs(rz)
                 if dx <= 0.0 or dy <= 0.0 or dz <= 0.0:
-                    if self._zener[i]:
-                        self._relax(i, 0.0)
+                    if self._zener[i]:  # _relax(i, 0.0), written out
+                        a = self._relax_a[i]
+                        self._maxwell_s[i] = (self._maxwell_s[i] + a * 0.0) / (1.0 + a)
                     continue
                 if dz <= dx and dz <= dy:
                     axis, depth, sign = 2, dz, (1.0 if rz >= 0 else -1.0)
@@ -299,8 +308,9 @@ class ContactScene:
                     axis, depth, sign = 1, dy, (1.0 if ry >= 0 else -1.0)
                 faces[i] = (axis, sign)
             rate = -sign * (vz if axis == 2 else (vx if axis == 0 else vy))  # δ̇ = −v·n
-            if self._zener[i]:
-                self._relax(i, depth)
+            if self._zener[i]:  # _relax(i, depth), written out
+                a = self._relax_a[i]
+                self._maxwell_s[i] = (self._maxwell_s[i] + a * depth) / (1.0 + a)
             fn = self._normal_force(i, depth, rate)
             fx = fy = fz = 0.0
             f_n = sign * fn

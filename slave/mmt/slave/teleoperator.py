@@ -53,6 +53,11 @@ _mj_step, _mj_step1, _mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step
 _object_velocity = mujoco.mj_objectVelocity
 _F64 = np.dtype(np.float64)  # np.asarray(x, dtype=float) converts ``float`` on every call
 
+#: a free tick's ground-truth contact force, and the read-only array its results share
+_NO_FORCE = (0.0, 0.0, 0.0)
+_F_ZERO = np.zeros(3)
+_F_ZERO.setflags(write=False)
+
 #: a tick runs its substeps in one MuJoCo call when the tip is farther than
 #: FREE_MARGIN_M + FREE_SPEED_FACTOR · |v_tip| · control_dt from every object
 FREE_MARGIN_M = 0.002
@@ -139,7 +144,7 @@ def rot_to_quat(R: np.ndarray) -> np.ndarray:
     """w, x, y, z quaternion (w ≥ 0) of a rotation matrix."""
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=_F64).reshape(9))
-    return -q if q[0] < 0 else q
+    return -q if q.item(0) < 0 else q  # (``item``: a float, no numpy scalar to compare)
 
 
 class Teleoperator:
@@ -294,7 +299,7 @@ class Teleoperator:
         self._ik.step(p_cmd, R_des, v_des, w_des)
         self._servo.command(self._ik.q_ref_rad, self._ik.qd_ref_rad_per_s)
 
-        f_true = (0.0, 0.0, 0.0)
+        f_true = _NO_FORCE
         tip = m.tip_site_id
         tip_xpos, tool_xipos, xfrc_tool = self._tip_xpos, self._tool_xipos, self._tool_xfrc
         xfrc_mv = self._xfrc_mv
@@ -345,8 +350,9 @@ class Teleoperator:
                     xfrc_mv[5] = rx * fy - ry * fx
                     _mj_step2(mm, d)
                     row[:] = tau
-        finally:
+        except BaseException:  # (the last substep restored the flags on the way out)
             opt.disableflags = flags
+            raise
         torque.observe_tick(self._tau_sub)
         p_true = tip_xpos.copy()
 
@@ -376,7 +382,7 @@ class Teleoperator:
             p_W_tip_cmd_m=p_cmd.copy(),
             f_measured_N=f_meas,
             tau_measured_Nm=tau_meas,
-            f_true_N=np.array(f_true),
+            f_true_N=_F_ZERO if f_true is _NO_FORCE else np.array(f_true),
             contact_object=self.scene.contact_object,
             penetration_true_m=self.scene.penetration_m,
             estimate=est,
