@@ -47,7 +47,8 @@ from mmt.slave.environment import ContactScene, SceneConfig
 from mmt.slave.robot import Q_HOME_RAD, PandaModels, ToolConfig, build_models
 from mmt.slave.sensor import SensorConfig, WristFTSensor
 
-_OBJ_SITE = mujoco.mjtObj.mjOBJ_SITE
+#: as a plain int: pybind converts an mjtObj enum argument at ~1 µs a call (the same value)
+_OBJ_SITE = int(mujoco.mjtObj.mjOBJ_SITE)
 # bound once: a module attribute lookup per substep call adds up at 5 substeps a tick
 _mj_step, _mj_step1, _mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
 _object_velocity = mujoco.mj_objectVelocity
