@@ -134,15 +134,19 @@ def test_clear_of_objects_margin_and_entry_face() -> None:
     """The free-space test behind the slave's one-call ticks: per-axis margin, and never
     clear while an object holds the face the tip entered by."""
     sc = _scene(MaterialConfig(law="kv", stiffness=1e4, damping=0.0))
+    assert not sc.holds_face()
     assert sc.clear_of_objects(0.0, 0.0, 0.013, 0.002)  # 3 mm above the top
     assert not sc.clear_of_objects(0.0, 0.0, 0.0115, 0.002)  # 1.5 mm above: within margin
     assert sc.clear_of_objects(0.5, 0.0, 0.0, 0.002)  # beside the box
     assert not sc.clear_of_objects(0.0, 0.0, 0.005, 0.002)  # inside
     sc.force(np.array([0.0, 0.0, 0.009]), np.zeros(3))  # enter through the top face
     assert sc.contact_object == 0
+    assert sc.holds_face()  # (the slave then skips the margin test: never clear)
     # pressed through the far side (rigid support): outside the box, yet in contact
     assert not sc.clear_of_objects(0.0, 0.0, -0.02, 0.002)
     assert sc.force(np.array([0.0, 0.0, -0.02]), np.zeros(3))[2] > 0.0
+    sc.force(np.array([0.0, 0.0, 0.013]), np.zeros(3))  # lifted off above the top
+    assert not sc.holds_face() and sc.clear_of_objects(0.0, 0.0, 0.013, 0.002)
 
 
 def test_advance_free_relaxes_like_force_out_of_contact() -> None:
