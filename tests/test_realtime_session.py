@@ -85,7 +85,10 @@ def test_late_ticks_at_most_3x_a_bare_loop(runs: dict[str, Any], role: str) -> N
     "process (mmt doctor's paced loop, SCHED_FIFO): "
     "while a node sleeps between ticks the other processes run on its core and evict its "
     "caches; a pure spin wait gives the standalone median back but is throttled by the "
-    "kernel's RT limit (late ticks 4.5 %), a partial spin does not help (issue 16)",
+    "kernel's RT limit (late ticks 4.5 %), a partial spin does not help. Session 10: the bound is "
+    "below the node's own tail, since in lockstep (no pacing, no sleep) the slave's p99 over "
+    "paper_session is 479 us against a 204 us median (load 2); the contact ticks cost twice the "
+    "free-space ones that give the standalone median (issue 16)",
 )
 @pytest.mark.parametrize("role", ["slave", "master"])
 def test_tick_p99_at_most_2x_the_standalone_median(runs: dict[str, Any], role: str) -> None:
