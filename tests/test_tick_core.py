@@ -118,12 +118,20 @@ def test_pin_threads_puts_the_tick_thread_alone_on_its_core(tmp_path: Path) -> N
     assert got["note"].startswith(f"tick core: tick thread on CPU {last}, its "), got
 
 
-def _recorder(pins: list[tuple[set[int], set[int]]]) -> object:
+Pins = list[tuple[set[int], set[int]]]
+
+
+@pytest.fixture
+def pins(monkeypatch: pytest.MonkeyPatch) -> Pins:
+    """``_pin_all`` recorded instead of run: (tick thread's CPUs, the others' CPUs) per call."""
+    calls: Pins = []
+
     def pin_all(tick_cpus: set[int], other_cpus: set[int]) -> int:
-        pins.append((tick_cpus, other_cpus))
+        calls.append((tick_cpus, other_cpus))
         return 0
 
-    return pin_all
+    monkeypatch.setattr(tick_core, "_pin_all", pin_all)
+    return calls
 
 
 def _fake_wait(values: list[float]) -> object:
@@ -132,10 +140,8 @@ def _fake_wait(values: list[float]) -> object:
 
 
 def test_the_slave_lets_go_when_busy_and_claims_again_when_quiet(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, pins: Pins
 ) -> None:
-    pins: list[tuple[set[int], set[int]]] = []
-    monkeypatch.setattr(tick_core, "_pin_all", _recorder(pins))
     claim = claim_core(tmp_path, allowed=[0, 1])
     assert claim.cpu == 1
     period = tick_core.WATCH_PERIOD_S
@@ -161,9 +167,7 @@ def test_the_slave_lets_go_when_busy_and_claims_again_when_quiet(
     claim.release()
 
 
-def test_the_master_follows_the_claim(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    pins: list[tuple[set[int], set[int]]] = []
-    monkeypatch.setattr(tick_core, "_pin_all", _recorder(pins))
+def test_the_master_follows_the_claim(tmp_path: Path, pins: Pins) -> None:
     slave = claim_core(tmp_path, allowed=[0, 1, 2])
     w = CoreWatch(
         "master", CoreClaim(None, ""), root=tmp_path, allowed=[0, 1, 2], wait_s=lambda: 0.0
@@ -226,10 +230,8 @@ def test_threads_started_before_pinning_are_all_moved(tmp_path: Path) -> None:
 
 
 def test_under_sched_fifo_the_slave_keeps_its_core_whatever_the_queue(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, pins: Pins
 ) -> None:
-    pins: list[tuple[set[int], set[int]]] = []
-    monkeypatch.setattr(tick_core, "_pin_all", _recorder(pins))
     claim = claim_core(tmp_path, allowed=[0, 1])
     p = tick_core.WATCH_PERIOD_S
     cum = [i * p for i in range(5)]  # queued the whole time: 100 %
