@@ -190,6 +190,12 @@ class CoreClaim:
         cpus = ",".join(str(c) for c in sorted(rest))
         return f"tick core: tick thread on CPU {self.cpu}, its {n} other threads on CPU {cpus}"
 
+    def adopt(self, other: CoreClaim) -> None:
+        """Hold ``other``'s claim (a new one, after this one was released) as this one."""
+        self.release()
+        self.cpu, self.notice, self._fd = other.cpu, other.notice, other._fd
+        other._fd, other.cpu = None, None
+
     def release(self) -> None:
         if self._fd is not None:
             os.close(self._fd)
@@ -321,7 +327,7 @@ class CoreWatch:
         claim = claim_core(self._root, self._allowed or self.claim.allowed)
         if claim.cpu is None:
             return None
-        self.claim.cpu, self.claim._fd = claim.cpu, claim._fd  # the loop releases it
+        self.claim.adopt(claim)  # the loop's claim again: it releases it at the end
         self._slave_gave_up = False
         self.repinned += 1
         return self.claim.pin_threads() + " (the machine is quiet again)"
