@@ -181,3 +181,54 @@ def test_tuples_of_floats_are_stored_directly_and_others_as_before(
     assert cols["v"].dtype == np.float64
     np.testing.assert_array_equal(cols["v"], [[1, 2, 3], [4, np.nan, 6], [7, 8, 9]])
     assert cols["w"].dtype == np.complex128 and cols["w"][2, 1] == 2j
+
+
+def test_idle_checkpoint_copies_one_column_per_slack_and_only_its_rows(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Realtime checkpoints are bounded work per slack: the first step only marks the rows
+    (copying all columns there took 0.4–2.4 ms of the slave's slack, and the next tick started
+    late), each later step copies one column, and a part across a block edge copies its own
+    rows, not the whole blocks it spans."""
+    from mmt.runtime import telemetry as tel
+    from mmt.runtime.loop import _IdleCheckpoint
+
+    copied: list[int] = []  # rows copied per ``_Column.rows`` call
+    joined: list[int] = []  # rows handed to np.concatenate per call
+    rows, concat = tel._Column.rows, np.concatenate
+
+    def counting_rows(self: tel._Column, start: int, stop: int) -> np.ndarray:
+        out = rows(self, start, stop)
+        copied.append(len(out))
+        return out
+
+    def counting_concat(parts: list[np.ndarray]) -> np.ndarray:
+        joined.append(sum(len(p) for p in parts))
+        return concat(parts)
+
+    monkeypatch.setattr(tel._Column, "rows", counting_rows)
+    monkeypatch.setattr(tel.np, "concatenate", counting_concat)
+    t = TelemetryStore()
+    final = tmp_path / "telemetry_slave.npz"
+    w = _IdleCheckpoint(t, final)
+    start = tel.CHUNK_ROWS - 100  # the part spans the edge of blocks 0 and 1
+    for k in range(start + 200):
+        t.append(tick=k, p=np.full(3, float(k)), ok=bool(k % 2))
+        if k + 1 == start:
+            w.request()
+            while w._zip is not None or w._pending:  # the first part, written at once
+                w.step()
+    copied.clear()
+    joined.clear()
+    w.request()
+    per_step = []
+    for _ in range(5):  # begin, 3 columns, close
+        n = len(copied)
+        w.step()
+        per_step.append(len(copied) - n)
+    assert per_step == [0, 1, 1, 1, 0], per_step
+    assert copied == [200, 200, 200] and joined == [200, 200, 200], (copied, joined)
+    cols = tel.load_telemetry(final)
+    assert cols is not None
+    np.testing.assert_array_equal(cols["tick"], np.arange(start + 200))
+    np.testing.assert_array_equal(cols["p"][:, 1], np.arange(start + 200.0))

@@ -412,9 +412,11 @@ def run_loop(
 
 class _IdleCheckpoint:
     """Realtime: telemetry checkpoints written by the node thread itself in its ticks' slack
-    (the clock's ``idle`` hook), one step per call: take the rows, then one column per call
-    into the part's zip (``np.savez``'s format), then rename. A part of 2000 rows is a few
-    dozen columns of tens of kB, tens of µs each. A writer thread instead holds the GIL
+    (the clock's ``idle`` hook), one step per call: mark the rows, then copy and write one
+    column per call into the part's zip (``np.savez``'s format), then rename. A part of 2000
+    rows is a few dozen columns of tens of kB, tens of µs each; copying all of them in the
+    first step took 0.4–2.4 ms of one slack, and the next tick started late
+    (:meth:`TelemetryStore.take_checkpoint_range`). A writer thread instead holds the GIL
     through ``np.savez`` while the tick waits for it (measured before: 20–50 % of the slave's
     late ticks fell in the 60 ticks after a checkpoint)."""
 
@@ -423,7 +425,8 @@ class _IdleCheckpoint:
         self._path = path
         self._pending = False
         self._zip: zipfile.ZipFile | None = None
-        self._items: list[tuple[str, np.ndarray]] = []
+        self._names: list[str] = []  # the columns still to write, rows [start, stop)
+        self._start = self._stop = 0
         self._part = self._tmp = path
 
     def request(self) -> None:
@@ -436,26 +439,27 @@ class _IdleCheckpoint:
                 if self._pending:
                     self._pending = False
                     self._begin()
-            elif self._items:
-                name, arr = self._items.pop()
+            elif self._names:
+                name = self._names.pop()
+                arr = self._telemetry.column_rows(name, self._start, self._stop)
                 with self._zip.open(name + ".npy", "w", force_zip64=True) as fh:
-                    np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
+                    np.lib.format.write_array(fh, arr, allow_pickle=False)
             else:
                 self._zip.close()
                 self._zip = None
                 os.replace(self._tmp, self._part)
         except OSError as err:  # a full disk must not stop the loop
             self._zip = None
-            self._items = []
+            self._names = []
             print(f"could not write a telemetry checkpoint: {err}", file=sys.stderr)
 
     def _begin(self) -> None:
-        taken = self._telemetry.take_checkpoint(self._path)
+        taken = self._telemetry.take_checkpoint_range(self._path)
         if taken is None:
             return
-        self._part, data = taken
+        self._part, self._start, self._stop = taken
         self._tmp = self._part.with_name(self._part.name + ".tmp")
-        self._items = list(data.items())
+        self._names = list(self._telemetry.column_names())
         self._zip = zipfile.ZipFile(self._tmp, "w", zipfile.ZIP_STORED, allowZip64=True)
 
     def close(self) -> None:

@@ -87,14 +87,17 @@ class _Column:
         self.cur = self.blocks[-1] if self.blocks else np.empty(0)
 
     def rows(self, start: int, stop: int) -> np.ndarray:
-        """Rows ``start:stop`` as one new array."""
+        """Rows ``start:stop`` as one new array (only those rows are copied: joining whole
+        blocks first copied up to 2 × 4096 rows per column for a 2000-row checkpoint that
+        crossed a block boundary)."""
         if stop <= start:
             return np.empty((0, *self.shape), dtype=self.dtype)
         b0, b1 = start // CHUNK_ROWS, (stop - 1) // CHUNK_ROWS
-        parts = [self.blocks[b] for b in range(b0, b1 + 1)]
-        joined = parts[0] if len(parts) == 1 else np.concatenate(parts)
-        off = b0 * CHUNK_ROWS
-        return joined[start - off : stop - off].copy()
+        i0, i1 = start - b0 * CHUNK_ROWS, stop - b1 * CHUNK_ROWS
+        if b0 == b1:
+            return self.blocks[b0][i0:i1].copy()
+        parts = [self.blocks[b0][i0:], *self.blocks[b0 + 1 : b1], self.blocks[b1][:i1]]
+        return np.concatenate(parts)
 
 
 class TelemetryStore:
@@ -213,18 +216,38 @@ class TelemetryStore:
         self, path: str | os.PathLike[str]
     ) -> tuple[Path, dict[str, np.ndarray]] | None:
         """The next part's file name and the rows since the last checkpoint (copies), marked
-        as checkpointed; None when there are none. The caller writes them (``np.savez``), e.g.
-        piece by piece in a realtime loop's idle time; :meth:`checkpoint` does it at once."""
+        as checkpointed; None when there are none. :meth:`checkpoint` writes them at once."""
+        with self._lock:
+            taken = self.take_checkpoint_range(path)
+            if taken is None:
+                return None
+            part, start, stop = taken
+            return part, {k: c.rows(start, stop) for k, c in self._cols.items()}
+
+    def take_checkpoint_range(self, path: str | os.PathLike[str]) -> tuple[Path, int, int] | None:
+        """The next part's file name and its rows ``[start, stop)`` (those since the last
+        checkpoint), marked as checkpointed; None when there are none. Nothing is copied: the
+        caller takes the columns one at a time (:meth:`column_rows`), e.g. one per slack of a
+        realtime loop. Copying all 40 columns of the slave's 2000 rows at once took 0.4–1.2 ms
+        (2.1–2.4 ms across a block boundary) in one slack: the tick after it started late."""
         out = Path(path)
         with self._lock:
             start, stop = self._checkpointed, self._rows
             if stop <= start:
                 return None
-            data = {k: c.rows(start, stop) for k, c in self._cols.items()}
             self._checkpointed = stop
             n = self._n_parts
             self._n_parts += 1
-        return out.with_name(f"{out.stem}.part{n:05d}.npz"), data
+        return out.with_name(f"{out.stem}.part{n:05d}.npz"), start, stop
+
+    def column_names(self) -> tuple[str, ...]:
+        """The columns' names, in the first row's order."""
+        return self._order
+
+    def column_rows(self, name: str, start: int, stop: int) -> np.ndarray:
+        """Rows ``[start, stop)`` of one column (a copy; the rows must be complete)."""
+        with self._lock:
+            return self._cols[name].rows(start, stop)
 
     def checkpoint(self, path: str | os.PathLike[str]) -> Path | None:
         """Write the rows since the last checkpoint as the next ``<stem>.partNNNNN.npz``."""
