@@ -4,6 +4,7 @@ the injected delay measured as configured."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -26,6 +27,11 @@ def test_realtime_holds_1khz_for_60_s_and_measures_its_delay(tmp_path: Path) -> 
         assert rt["mean_rate_hz"] == pytest.approx(1000.0, rel=0.005), (role, rt)
         assert isinstance(rt["late_ticks"], int) and isinstance(rt["bare_loop_late_ticks"], int)
         assert rt["bare_loop"] == "beside the run", (role, rt)
+        # the probe was ready before the handshake: it covers the whole tick loop (its
+        # start-up overlapped the master's first ticks before, 23 ms of them, and stalled
+        # its tick 2 by 11-22 ms)
+        node = json.loads((tmp_path / "rt" / f"node_{role}.json").read_text())
+        assert node["extra"]["bare_loop_measured_s"] >= node["loop_s"] - 1e-3, (role, node)
     md = (tmp_path / "rt" / "report.md").read_text()
     assert "a bare loop beside the run, same duration" in md
     # actual vs configured delay, one host (common clock): within ±1 ms (median)

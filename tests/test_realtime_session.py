@@ -114,8 +114,9 @@ def test_stable_in_realtime_and_lockstep(runs: dict[str, Any]) -> None:
                 strict=False,
                 reason="not met: in 10 realtime runs on 2026-12-15 (session 11, load 2-4) "
                 "silicone 0.51-0.59 s against lockstep's 0.208 s in every run, steel 0.050 s "
-                "in 6 of 8 (0.064, 0.080 in the others) against 0.072 s. The realtime link is not the lockstep ping-pong at 0 ms: a "
-                "command reaches the slave 1-2 ticks later (measured one-way 0.41 / 0.48 ms), "
+                "in 6 of 8 (0.064, 0.080 in the others) against 0.072 s. The realtime link is "
+                "not the lockstep ping-pong at 0 ms: a command reaches the slave 1-2 ticks "
+                "later (measured one-way 0.41 / 0.48 ms), "
                 "and this figure (K, n within 5 % of their end-of-contact values) jumps with "
                 "that: lockstep at 1 ms one way gives steel 0.064 s, at 2 ms steel 0.063 s and "
                 "silicone 0.471 s, NRMSE and force error unchanged. Before the estimator's "

@@ -14,15 +14,21 @@ the node's ticks. The node asks for the late ticks that fell in its tick loop's 
 covered (its start-up, ≈ 0.1–0.3 s, is not).
 
 One process per node, sleeping between ticks (a few % of a core); it exits when its
-parent does (checked every tick), so a killed node leaves nothing behind.
+parent does (checked every tick), so a killed node leaves nothing behind. The node starts
+it before its handshake and waits for its ``ready`` line (:meth:`BareProbe.wait_ready`)
+before the handshake: the probe's own start-up (the interpreter, its imports, 40-130 ms
+measured here) runs under the node's real-time policy, and while it overlapped the first
+ticks the master's tick 2 started 11-22 ms late in every realtime run measured
+(2026-12-15), 12-25 late ticks of its ≈ 70.
 
-    python -m mmt.runtime.bare_probe ROLE DT_S      # SIGTERM: print the JSON, exit 0
+    python -m mmt.runtime.bare_probe ROLE DT_S      # "ready"; SIGTERM: the JSON, exit 0
 """
 
 from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -59,12 +65,28 @@ class BareProbe:
             env=env,
         )
 
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Wait until the probe's loop is about to start (its ``ready`` line), at most
+        ``timeout_s``; False if it did not say so in time (or died)."""
+        out = self._proc.stdout
+        assert out is not None
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            if not select.select([out], [], [], left)[0]:
+                return False
+            line = out.readline()
+            if not line:
+                return False  # the probe exited
+            if line.strip() == b"ready":
+                return True
+        return False
+
     def stop(self, t0_mono_s: float, t1_mono_s: float) -> ProbeWindow | None:
         """End the probe; its late ticks in [t0, t1] (None if it failed)."""
         try:
             self._proc.send_signal(signal.SIGTERM)
             out, _ = self._proc.communicate(timeout=5.0)
-            data = json.loads(out)
+            data = json.loads(out.splitlines()[-1])  # after the ready line, if not read
         except (OSError, ValueError, subprocess.TimeoutExpired):
             self._proc.kill()
             self._proc.wait()
@@ -106,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     from mmt.runtime.rt_tuning import tune_process
 
     tune_process(role)  # the node's settings (its SCHED_FIFO is inherited already)
+    print("ready", flush=True)
     print(json.dumps(run_probe(dt_s)), flush=True)
     return 0
 

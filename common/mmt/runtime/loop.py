@@ -82,6 +82,7 @@ _LOST_TEXT = {
     "master": "fading the rendered force out, handle held",
 }
 GONE_AFTER_S = 1.0  # realtime: silence after which the peer is reported gone
+PROBE_READY_S = 5.0  # realtime: the longest wait for the bare probe's start-up (module bare_probe)
 
 
 @dataclass
@@ -200,7 +201,8 @@ def run_loop(
     rq0: float | None = None
     loop_end: float | None = None
     # the bare loop beside the ticks (mmt.runtime.bare_probe), started before the
-    # handshake so that its start-up is over when the first tick comes
+    # handshake and waited for (``PROBE_READY_S`` at most) so that its start-up is over
+    # when the first tick comes
     probe: BareProbe | None = None
     if clock == "realtime" and measure_bare:
         try:
@@ -231,6 +233,8 @@ def run_loop(
         )
         if own_core and role == "slave":
             claim = claim_core()
+        if probe is not None and not probe.wait_ready(PROBE_READY_S):
+            _say(role, f"the bare loop beside the run was not ready after {PROBE_READY_S:g} s")
         peer.handshake(hello, handshake_timeout_s)
         _say(role, f"connected to the {peer_role}: scenario {hello.scenario!r}, {clock} clock")
         if own_core:  # after the handshake: Zenoh's link threads exist now

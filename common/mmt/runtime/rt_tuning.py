@@ -59,7 +59,6 @@ they cost the machine nothing).
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import gc
 import math
 import os
@@ -98,7 +97,9 @@ def _timer_slack(ns: int) -> str:
     if not sys.platform.startswith("linux"):
         return "timer slack: not available on this OS (sleeps may wake late)"
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        # the process's own symbols (dlopen(NULL)): ``ctypes.util.find_library`` runs
+        # ``ldconfig -p`` in a child process, 10 ms, under the real-time policy by then
+        libc = ctypes.CDLL(None, use_errno=True)
         if libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) != 0:
             return f"timer slack: refused ({os.strerror(ctypes.get_errno())})"
     except (OSError, AttributeError) as err:
