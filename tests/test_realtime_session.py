@@ -112,16 +112,14 @@ def test_stable_in_realtime_and_lockstep(runs: dict[str, Any]) -> None:
             "convergence_s",
             marks=pytest.mark.xfail(
                 strict=False,
-                reason="not met: in 10 realtime runs on 2026-12-15 (session 11, load 2-4) "
-                "silicone 0.51-0.59 s against lockstep's 0.208 s in every run, steel 0.050 s "
-                "in 6 of 8 (0.064, 0.080 in the others) against 0.072 s. The realtime link is "
-                "not the lockstep ping-pong at 0 ms: a command reaches the slave 1-2 ticks "
-                "later (measured one-way 0.41 / 0.48 ms), "
-                "and this figure (K, n within 5 % of their end-of-contact values) jumps with "
-                "that: lockstep at 1 ms one way gives steel 0.064 s, at 2 ms steel 0.063 s and "
-                "silicone 0.471 s, NRMSE and force error unchanged. Before the estimator's "
-                "re-touch resumption (R1) and settled refits (E3) steel took 0.53-0.68 s in "
-                "realtime (issue 16)",
+                reason="met in 4 of 5 realtime runs on 2026-12-15 after the bare probe was "
+                "waited for (session 11, load 3-5: steel 0.063-0.071 s, silicone 0.208 s, "
+                "against lockstep's 0.072 / 0.208 s; the fifth silicone 0.466 s). Before it, "
+                "its start-up stalled the master's tick 2 by 11-22 ms, and silicone took "
+                "0.51-0.59 s in all 10 runs. This figure (K, n within 5 % of their "
+                "end-of-contact values) jumps with small timing changes: lockstep at 2 ms one "
+                "way gives silicone 0.471 s, and a realtime command reaches the slave 1-2 "
+                "ticks later than in the 0 ms ping-pong (issue 16)",
             ),
         ),
         # the realtime report re-indexes the two tick counts by the command the slave
