@@ -112,10 +112,11 @@ def test_stable_in_realtime_and_lockstep(runs: dict[str, Any]) -> None:
             "convergence_s",
             marks=pytest.mark.xfail(
                 strict=False,
-                reason="met in 4 of 5 realtime runs on 2026-12-15 after the bare probe was "
-                "waited for (session 11, load 3-5: steel 0.063-0.071 s, silicone 0.208 s, "
-                "against lockstep's 0.072 / 0.208 s; the fifth silicone 0.466 s). Before it, "
-                "its start-up stalled the master's tick 2 by 11-22 ms, and silicone took "
+                reason="not reliably met: since the bare probe is waited for (2026-12-15, "
+                "session 11, load 2.5-6) silicone within 20 % of lockstep's 0.208 s in 6 of 10 "
+                "realtime runs (0.208 s in 6; 0.129, 0.296, 0.466, 0.51 s), steel within 20 % "
+                "of 0.072 s in 6 of 7 (0.062-0.071 s; 0.091 s). Before it, the probe's "
+                "start-up stalled the master's tick 2 by 11-22 ms, and silicone took "
                 "0.51-0.59 s in all 10 runs. This figure (K, n within 5 % of their "
                 "end-of-contact values) jumps with small timing changes: lockstep at 2 ms one "
                 "way gives silicone 0.471 s, and a realtime command reaches the slave 1-2 "
