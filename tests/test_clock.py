@@ -35,20 +35,3 @@ def test_bare_loop_reference() -> None:
     st = measure_bare_loop(0.5)
     assert st.ticks == 500
     assert 900 <= st.mean_rate_hz <= 1010
-
-
-def test_yield_poll_leaves_the_minimum_sleep() -> None:
-    """A yield-polling clock still sleeps ``min_sleep_s`` in every tick with slack: its polls
-    are real-time time to the kernel (the slave's thread was 88-100 % busy with the full
-    lead, and its CPU got throttled). A lead of 0.9 ms on an empty 1 ms tick would sleep
-    ≈ 0.1 ms a tick; the floor makes it ≥ 0.25 ms. Sleeps only ever last longer than asked,
-    so a loaded machine cannot fail this."""
-    n = 200
-    polled = RealtimeClock(0.001, yield_s=0.0009)  # the control: without the floor
-    floored = RealtimeClock(0.001, yield_s=0.0009, min_sleep_s=0.00025)
-    for clock in (polled, floored):
-        clock.start()
-        for _ in range(n):
-            clock.wait()
-    assert floored.slept_s >= n * 0.00025 * 0.98, floored.slept_s  # first tick has no sleep
-    assert polled.slept_s < n * 0.00025 * 0.98 or polled.max_late_s > 0.005, polled.slept_s

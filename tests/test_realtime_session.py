@@ -61,13 +61,12 @@ def test_late_ticks_at_most_1pct(runs: dict[str, Any], role: str) -> None:
 
 @pytest.mark.xfail(
     strict=False,
-    reason="not yet held long enough to assert: since the yield-poll's sleep floor "
-    "(2026-12-15, session 11, 6 runs at load 5.4-8.7 beside helpers' jobs) the slave was "
-    "within 3x the bare loop in 6 of 6 (68/56, 52/31, 106/46, 75/62, 105/59, 74/57) and the "
-    "master in 6 of 6 (66/40, 21/11, 38/40, 45/38, 75/53, 53/52); without the floor the "
-    "slave in 3 of 6, and master 77 against 22 once that day. The nodes' late ticks come in "
-    "the machine's stalls (the bare loop sees 11-62 of them), and a node needs more ticks "
-    "than an empty loop to catch up (issue 16)",
+    reason="not reliably met on this shared 2-core machine: with the bare loop beside the run "
+    "(2026-12-15, 15 500 ticks, load 8.7-9.6, helpers' jobs running) slave within 3x in 4 of 5 "
+    "runs (138/56, 19/30, 67/63, 102/26, 59/42), master in 4 of 5 (129/51, 61/26, 84/29, "
+    "35/10, 61/26); before, measured after the run, slave 4 of 5, master 3 of 5 (36 against "
+    "0). The nodes' late ticks come in the machine's stalls (the bare loop sees 10-63 of "
+    "them) and a little more: a node's work delays its catch-up (issue 16)",
 )
 @pytest.mark.parametrize("role", ["slave", "master"])
 def test_late_ticks_at_most_3x_a_bare_loop(runs: dict[str, Any], role: str) -> None:

@@ -14,9 +14,7 @@ wake on time spins microseconds, not a fixed fraction of every tick, which matte
 cores are shared. ``spin_s`` fixes the margin instead (the old policy). ``yield_s`` > 0: the
 sleep ends ``yield_s`` before the deadline instead and the clock polls with ``sched_yield``
 until the spin margin (the thread keeps its core, warm, while any runnable thread still gets
-it at once; why: :mod:`mmt.runtime.rt_tuning`, "wait"), but the lead shrinks so that the
-sleep lasts at least ``min_sleep_s``: a thread under a real-time policy that polls is
-real-time time to the kernel, and a CPU that uses up its share is throttled. While a tick has more
+it at once; why: :mod:`mmt.runtime.rt_tuning`, "wait"). While a tick has more
 than ``idle_budget_s`` of slack, ``idle()`` (e.g. a young-generation garbage collection) runs
 first, so such work lands in idle time instead of inside a tick.
 
@@ -54,8 +52,7 @@ class RealtimeClock:
     since ``start()`` (or the first ``wait``). ``spin_s``: a fixed spin margin (s); None: the
     adaptive margin of the module doc, at most ``spin_max_s``. ``idle``: called in a tick's
     slack when more than ``idle_budget_s`` remain (returns nothing; must be short).
-    ``yield_s``: yield-poll lead before each deadline (module doc); ``yielded_s`` its total;
-    ``min_sleep_s``: the shortest sleep the poll leaves in a tick (module doc).
+    ``yield_s``: yield-poll lead before each deadline (module doc); ``yielded_s`` its total.
     """
 
     def __init__(
@@ -68,7 +65,6 @@ class RealtimeClock:
         idle: Callable[[], object] | None = None,
         idle_budget_s: float = 0.0004,
         yield_s: float = 0.0,
-        min_sleep_s: float = 0.0,
     ):
         if not dt_s > 0:
             raise ValueError("dt_s must be > 0")
@@ -80,7 +76,6 @@ class RealtimeClock:
         self.idle = idle
         self.idle_budget_s = idle_budget_s
         self.yield_s = max(0.0, yield_s)
-        self.min_sleep_s = max(0.0, min_sleep_s)
         self.tick = -1
         self.late_ticks = 0
         self.max_late_s = 0.0
@@ -115,9 +110,6 @@ class RealtimeClock:
                 now = mono()
             margin = self.margin_s
             ylead = self.yield_s
-            if ylead > margin and deadline - now - ylead < self.min_sleep_s:
-                # the poll gives way to a sleep of at least min_sleep_s (class doc)
-                ylead = max(margin, deadline - now - self.min_sleep_s)
             if deadline - now > max(margin, ylead):
                 target = deadline - max(margin, ylead)
                 time.sleep(target - now)

@@ -42,13 +42,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from mmt.runtime.clock import LoopStats, RealtimeClock, measure_bare_loop
-from mmt.runtime.rt_tuning import (
-    YIELD_MIN_SLEEP_S,
-    IdleGC,
-    tune_process,
-    wait_notice,
-    wait_yield_s,
-)
+from mmt.runtime.rt_tuning import IdleGC, tune_process, wait_notice, wait_yield_s
 
 __all__ = [
     "DoctorReport",
@@ -211,7 +205,7 @@ def run_doctor(
         frozen.stop()
     bare = measure_bare_loop(seconds, dt_s)
     gc_policy = IdleGC()
-    clock = RealtimeClock(dt_s, idle=gc_policy, yield_s=yield_s, min_sleep_s=YIELD_MIN_SLEEP_S)
+    clock = RealtimeClock(dt_s, idle=gc_policy, yield_s=yield_s)
     n_paced = max(1, round(seconds / dt_s))
     paced = np.empty((n_paced, n))
     gc_policy.start()

@@ -40,13 +40,7 @@ import numpy as np
 from mmt.core.errors import ConfigError, LinkError
 from mmt.runtime.bare_probe import BareProbe, ProbeWindow
 from mmt.runtime.clock import RealtimeClock, measure_bare_loop
-from mmt.runtime.rt_tuning import (
-    YIELD_MIN_SLEEP_S,
-    IdleGC,
-    tune_process,
-    wait_notice,
-    wait_yield_s,
-)
+from mmt.runtime.rt_tuning import IdleGC, tune_process, wait_notice, wait_yield_s
 from mmt.runtime.telemetry import TelemetryStore
 from mmt.runtime.tick_core import CoreClaim, CoreWatch, claim_core, run_queue_wait_s
 from mmt.runtime.tick_core import wanted as tick_core_wanted
@@ -251,7 +245,7 @@ def run_loop(
             _say(role, core)
         result.outcome = "running"
         if clock == "realtime":
-            rt = RealtimeClock(dt_s, idle=idle, yield_s=yield_s, min_sleep_s=YIELD_MIN_SLEEP_S)
+            rt = RealtimeClock(dt_s, idle=idle, yield_s=yield_s)
             idle_gc.start()  # start-up objects frozen; young generation collected in slack
             rt.start()
         else:

@@ -49,15 +49,7 @@ never a failure. Reasons:
   the core at once; a pure spin there starved those threads and was worse. Bounded (a
   fraction of each tick) because under ``SCHED_FIFO`` a yield only lets real-time threads in.
   The light master sleeps (its tick is short; polling both nodes measured no better).
-  ``MMT_RT_YIELD_US=slave:400,master:0`` sets it per role (0: sleep only). The poll gives
-  way to a sleep of at least ``YIELD_MIN_SLEEP_S`` (0.25 ms) in each tick: with the full
-  lead after a 0.3–0.5 ms tick the slave's thread was busy 88–100 % of the time, its CPU's
-  real-time time reached 835–899 ms of the kernel's 950 ms a second, and when it hit the
-  limit the kernel throttled the CPU's real-time threads for the rest of the second (a
-  traced run: the slave runnable, its CPU idle, for 37 and 25 ms, 147 of its 291 late
-  ticks). With the floor, 6 interleaved pairs of ``paper_session`` at load 5.4–8.7
-  (2026-12-15): slave late ticks lower in 6 of 6 (median 108 → 75, within 3× the bare loop
-  in 3 → 6 of 6), p99 median 690 → 600 µs, loop CPU 14.5–15.8 → 13.1–13.7 s of 15.5 s.
+  ``MMT_RT_YIELD_US=slave:400,master:0`` sets it per role (0: sleep only).
 
 ``MMT_RT_TUNE=0`` in the environment turns priority, affinity and the idle latency off;
 ``MMT_RT_TUNE=nice`` keeps the normal policy (nice only) (timer slack and the GC policy stay:
@@ -83,7 +75,6 @@ __all__ = [
     "SWITCH_INTERVAL_S",
     "TIMER_SLACK_NS",
     "YIELD_LEAD_S",
-    "YIELD_MIN_SLEEP_S",
     "IdleGC",
     "tune_process",
     "wait_notice",
@@ -100,8 +91,6 @@ CPU_LATENCY_US = 0  # the PM QoS request: idle CPUs poll, never halt
 _pm_qos_fd: int | None = None  # held open for the life of the process (the request's lifetime)
 # wait policy: the heavy node (the slave: MuJoCo, IK, estimator) yield-polls the last 0.4 ms
 YIELD_LEAD_S = {"slave": 0.0004, "master": 0.0}
-# ... but always sleeps at least this long first (module doc, "wait": the RT throttle)
-YIELD_MIN_SLEEP_S = 0.00025
 
 
 def _timer_slack(ns: int) -> str:
