@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from typing import Any
@@ -13,6 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mmt.core.errors import MessageError
+from mmt.transport import messages as messages_mod
 from mmt.transport.messages import (
     MAX_MESSAGE_BYTES,
     SCHEMA_VERSION,
@@ -324,3 +326,91 @@ def test_scheme_messages_need_every_field_and_the_schema() -> None:
             decode(_pack([raw[0], SCHEMA_VERSION, raw[2][:-1]]))
         with pytest.raises(MessageError, match="schema"):
             decode(_pack([raw[0], 4, raw[2]]))  # the layout before these types existed
+
+
+# values that sit on, inside and outside the bounds the decoders check (ints for floats,
+# bools for ints, the selected models' physical ranges, a non-unit quaternion's parts)
+_EDGES: list[Any] = [
+    *(0, 1, 2, -1, 3, True, False, 2**53, -(2**53), 2**53 - 1),
+    *(0.0, -0.0, 1.0, -1.0, 0.5, 0.49, 2.5, 3.0, 3.01, -20.0, -20.5, 30.0, 30.5),
+    *(1.01, 1.02, 0.7, 0.9995, 10.0, 10.5, -10.5, 1e3, 1.5e3, -1.5e3, 1e4, -2e4, 1e5, 2e5),
+    *(1e7, -1.5e7, 1e9, -2e9, 2e11, float("nan"), float("inf"), -float("inf")),
+    *(None, "x", b"x", [], [1.0, 2.0, 3.0], [1.0, 2.0, 3.0, 4.0], [True, False, True]),
+]
+_FAST = {
+    PoseCommand: (messages_mod._dec_pose, messages_mod._dec_pose_checked),
+    EnvironmentEstimate: (messages_mod._dec_estimate, messages_mod._dec_estimate_checked),
+}
+_PER_TICK = [m for m in SAMPLES if type(m) in _FAST] + [
+    _pose(
+        f_operator_N=[1.0, 2.0, 3.0],
+        tau_operator_Nm=[0.0, 0.0, 0.1],
+        ve_contact=[True, True, True],
+        f_rendered_N=[0.0, 0.0, 8.5],
+    ),
+    _est(  # every optional field, every axis in confirmed contact, the models 2 1 2
+        model=[2, 1, 2],
+        contact=[True, True, True],
+        confirmed=[True, True, True],
+        f_measured_N=[0.0, 0.0, 5.0],
+        tau_measured_Nm=[0.0, 0.1, 0.0],
+        p_W_tip_m=[0.4, -0.1, 0.3],
+        quat_W_tool_wxyz=[0.0, 1.0, 0.0, 0.0],
+    ),
+]
+
+
+def _same_decoding(msg: Message, fields: list[Any]) -> None:
+    """The one-pass decoder and the checked one of ``msg``'s type raise the same error on
+    ``fields`` or build equal messages: the same fields in the same order, arrays of the
+    same dtype and shape, read-only."""
+    fast, checked = _FAST[type(msg)]
+    try:
+        want = checked(copy.deepcopy(fields))
+    except MessageError as err:
+        with pytest.raises(MessageError) as got:
+            fast(fields)
+        assert str(got.value) == str(err)
+        return
+    out = fast(fields)
+    assert type(out) is type(want) and out == want
+    assert list(out.__dict__) == list(want.__dict__)
+    for name, v in want.__dict__.items():
+        w = out.__dict__[name]
+        assert type(w) is type(v), name
+        if isinstance(v, np.ndarray):
+            assert (w.dtype, w.shape, w.flags.writeable) == (v.dtype, v.shape, False), name
+
+
+@pytest.mark.parametrize("msg", _PER_TICK, ids=lambda m: type(m).__name__)
+def test_fast_decoders_agree_on_every_single_substitution(msg: Message) -> None:
+    """``_dec_pose`` / ``_dec_estimate`` (one pass, for the messages of every tick) accept
+    exactly what the checked decoders accept, with the same message or the same error:
+    every field, and every element of every list field, replaced by every edge value."""
+    base = _raw(msg)[2]
+    _same_decoding(msg, copy.deepcopy(base))
+    for i, value in enumerate(base):
+        for edge in _EDGES:
+            fields = copy.deepcopy(base)
+            fields[i] = copy.deepcopy(edge)
+            _same_decoding(msg, fields)
+        for j in range(len(value) if isinstance(value, list) else 0):
+            for edge in _EDGES:
+                fields = copy.deepcopy(base)
+                fields[i][j] = copy.deepcopy(edge)
+                _same_decoding(msg, fields)
+
+
+@PROP
+@given(st.sampled_from(_PER_TICK), st.data())
+def test_fast_decoders_agree_with_the_checked_ones(msg: Message, data: st.DataObject) -> None:
+    """As above, for up to four random substitutions at once."""
+    fields = _raw(msg)[2]
+    for _ in range(data.draw(st.integers(1, 4))):
+        i = data.draw(st.integers(0, len(fields) - 1))
+        value = st.sampled_from(_EDGES) | _leaf
+        if isinstance(fields[i], list) and fields[i] and data.draw(st.booleans()):
+            fields[i][data.draw(st.integers(0, len(fields[i]) - 1))] = data.draw(value)
+        else:
+            fields[i] = data.draw(value | _structures)
+    _same_decoding(msg, fields)
