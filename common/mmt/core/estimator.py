@@ -429,6 +429,8 @@ _F64 = np.dtype(np.float64)  # a dtype object: ``is`` first, no type conversion 
 _isfinite = math.isfinite
 _log = math.log
 _exp = math.exp
+_fromiter = np.fromiter
+_tuple_new = tuple.__new__
 
 
 def _read_only(a: NDArray[Any]) -> NDArray[Any]:
@@ -927,7 +929,9 @@ class HybridEstimator:
         flat += f_kv
         flat += f_hc
         flat += f_sel
-        arr = _read_only(np.array(flat))
+        # (``fromiter`` with the count: the same float64 values as ``np.array`` of the list,
+        # without its element-type discovery; ~30 % fewer instructions at 33 floats)
+        arr = _read_only(_fromiter(flat, _F64, len(flat)))
         o = 6 * a
         # the discrete state changes a few times per contact: its (read-only) arrays are
         # rebuilt only then and shared by the outputs in between
@@ -942,20 +946,25 @@ class HybridEstimator:
                 _read_only(np.array([ax.confirmed for ax in axes], dtype=np.bool_)),
             )
         contact, direction, model, onset, confirmed = self._flags
-        out = EstimatorOutput(
-            contact=contact,
-            origin_m=arr[:a],
-            direction=direction,
-            model=model,
-            theta_kv=arr[a : 3 * a].reshape(a, 2),
-            theta_hc=arr[3 * a : o].reshape(a, 3),
-            penetration_m=arr[o : o + a],
-            penetration_rate_m_per_s=arr[o + a : o + 2 * a],
-            f_pred_kv_N=arr[o + 2 * a : o + 3 * a],
-            f_pred_hc_N=arr[o + 3 * a : o + 4 * a],
-            f_pred_N=arr[o + 4 * a : o + 5 * a],
-            onset_tick=onset,
-            confirmed=confirmed,
+        # positional, through tuple.__new__ (what the NamedTuple's own __new__ does after
+        # binding its keywords, a quarter of the cost of the keyword call): field order
+        out: EstimatorOutput = _tuple_new(
+            EstimatorOutput,
+            (
+                contact,  # contact
+                arr[:a],  # origin_m
+                direction,  # direction
+                model,  # model
+                arr[a : 3 * a].reshape(a, 2),  # theta_kv
+                arr[3 * a : o].reshape(a, 3),  # theta_hc
+                arr[o : o + a],  # penetration_m
+                arr[o + a : o + 2 * a],  # penetration_rate_m_per_s
+                arr[o + 2 * a : o + 3 * a],  # f_pred_kv_N
+                arr[o + 3 * a : o + 4 * a],  # f_pred_hc_N
+                arr[o + 4 * a : o + 5 * a],  # f_pred_N
+                onset,  # onset_tick
+                confirmed,  # confirmed
+            ),
         )
         self._last_out = out
         return out

@@ -303,27 +303,36 @@ class Sprls2:
         """One SPRLS step with output ``y`` and regressor ``φ = [f0, f1]``."""
         t0, t1 = self.t0, self.t1
         a, b, c = self.p00, self.p01, self.p11
-        e = y - (f0 * t0 + f1 * t1)
+        e = y - (f0 * t0 + f1 * t1)  # e_k = y_k − φ_kᵀ θ_{k−1}
         q0 = a * f0 + b * f1  # P φ
         q1 = b * f0 + c * f1
-        den = 1.0 + (f0 * q0 + f1 * q1)
-        g0 = q0 / den
+        den = 1.0 + (f0 * q0 + f1 * q1)  # 1 + φᵀ P φ
+        g0 = q0 / den  # eq. (5): K_k = P φ / (1 + φᵀ P φ)
         g1 = q1 / den
-        n0 = t0 + g0 * e
+        n0 = t0 + g0 * e  # eq. (4): θ_k = θ_{k−1} + K_k e_k
         n1 = t1 + g1 * e
-        a = a - g0 * q0
+        a = a - g0 * q0  # eq. (6), first term in symmetric form: P − (Pφ)(Pφ)ᵀ / (1 + φᵀPφ)
         b = ((b - g0 * q1) + (b - g1 * q0)) * 0.5
         c = c - g1 * q1
         if self.beta > 0.0:
             ep = self.e_prev
-            g = self.gamma * ep * ep
+            g = self.gamma * ep * ep  # eq. (6)–(7): + β · NINT(γ e_{k−1}²) · I
             if g >= 0.5:
                 pert = self.beta * g
                 if pert > self.p_max:
                     pert = self.p_max
                 a += pert
                 c += pert
-        a, b, c = self._bound(a, b, c)
+        # P bounded (module doc, "Robustness"): ``_bound`` written out (no call per tick)
+        dmax = a if a > c else c
+        if dmax > self.p_max:
+            s = self.p_max / dmax
+            a, b, c = a * s, b * s, c * s
+        dmin = a if a < c else c
+        if dmin < self.p_min:
+            lift = self.p_min - dmin
+            a += lift
+            c += lift
         # plain clipping, not the P⁻¹-metric projection of :func:`project_box`: KV's K and B
         # are not collinear the way HC's ln K and n are (δx and δẋ are different signals),
         # and on the steel-plate press (tests/test_teleoperator.py) the projection gave the
@@ -489,18 +498,18 @@ class Sprls3:
         t0, t1, t2 = self.t0, self.t1, self.t2
         a, b, c = self.p00, self.p01, self.p02
         d, e_, f = self.p11, self.p12, self.p22
-        err = y - (f0 * t0 + f1 * t1 + f2 * t2)
+        err = y - (f0 * t0 + f1 * t1 + f2 * t2)  # e_k = y_k − φ_kᵀ θ_{k−1}
         q0 = a * f0 + b * f1 + c * f2  # P φ
         q1 = b * f0 + d * f1 + e_ * f2
         q2 = c * f0 + e_ * f1 + f * f2
-        den = 1.0 + (f0 * q0 + f1 * q1 + f2 * q2)
-        g0 = q0 / den
+        den = 1.0 + (f0 * q0 + f1 * q1 + f2 * q2)  # 1 + φᵀ P φ
+        g0 = q0 / den  # eq. (5): K_k = P φ / (1 + φᵀ P φ)
         g1 = q1 / den
         g2 = q2 / den
-        n0 = t0 + g0 * err
+        n0 = t0 + g0 * err  # eq. (4): θ_k = θ_{k−1} + K_k e_k
         n1 = t1 + g1 * err
         n2 = t2 + g2 * err
-        na = a - g0 * q0
+        na = a - g0 * q0  # eq. (6), first term in symmetric form: P − (Pφ)(Pφ)ᵀ / (1 + φᵀPφ)
         nb = ((b - g0 * q1) + (b - g1 * q0)) * 0.5
         nc = ((c - g0 * q2) + (c - g2 * q0)) * 0.5
         nd = d - g1 * q1
@@ -508,7 +517,7 @@ class Sprls3:
         nf = f - g2 * q2
         if self.beta > 0.0:
             ep = self.e_prev
-            g = self.gamma * ep * ep
+            g = self.gamma * ep * ep  # eq. (6)–(7): + β · NINT(γ e_{k−1}²) · I
             if g >= 0.5:
                 pert = self.beta * g
                 if pert > self.p_max:
@@ -516,8 +525,32 @@ class Sprls3:
                 na += pert
                 nd += pert
                 nf += pert
-        na, nb, nc, nd, ne, nf = self._bound(na, nb, nc, nd, ne, nf)
-        n0, n1, n2 = self._project((n0, n1, n2), (na, nb, nc, nd, ne, nf))
+        # P bounded (module doc, "Robustness"): ``_bound`` written out (no call per tick;
+        # max()/min() of three as their pairwise comparisons, first of equals kept)
+        dmax = na
+        if nd > dmax:
+            dmax = nd
+        if nf > dmax:
+            dmax = nf
+        p_max = self.p_max
+        if dmax > p_max:
+            s = p_max / dmax
+            na, nb, nc, nd, ne, nf = na * s, nb * s, nc * s, nd * s, ne * s, nf * s
+        dmin = na
+        if nd < dmin:
+            dmin = nd
+        if nf < dmin:
+            dmin = nf
+        if dmin < self.p_min:
+            lift = self.p_min - dmin
+            na += lift
+            nd += lift
+            nf += lift
+        # θ onto its box in the metric of P⁻¹ (module doc); inside (the usual tick) as it is
+        if not (
+            self.lo0 <= n0 <= self.hi0 and self.lo1 <= n1 <= self.hi1 and self.lo2 <= n2 <= self.hi2
+        ):
+            n0, n1, n2 = self._project((n0, n1, n2), (na, nb, nc, nd, ne, nf))
         if not (
             _isfinite(err)
             and _isfinite(n0)

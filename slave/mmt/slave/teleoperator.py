@@ -53,6 +53,7 @@ _OBJ_SITE = int(mujoco.mjtObj.mjOBJ_SITE)
 _mj_step, _mj_step1, _mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
 _object_velocity = mujoco.mj_objectVelocity
 _F64 = np.dtype(np.float64)  # np.asarray(x, dtype=float) converts ``float`` on every call
+_tuple_new = tuple.__new__
 
 #: a free tick's ground-truth contact force, and the read-only array its results share
 _NO_FORCE = (0.0, 0.0, 0.0)
@@ -371,28 +372,33 @@ class Teleoperator:
         quat_fk.setflags(write=False)
         est = self._estimate(p_fk, f_meas)
         self.tick += 1
-        return SlaveStep(
-            tick=self.tick - 1,
-            t_s=(self.tick - 1) * self.dt_s,
-            q_rad=q,
-            qd_rad_per_s=qd,
-            q_ref_rad=self._ik.q_ref_rad,  # (fresh and read-only: DifferentialIK)
-            p_W_tip_m=p_fk,
-            quat_W_tool_wxyz=quat_fk,
-            p_W_tip_true_m=p_true,
-            p_W_tip_cmd_m=p_cmd.copy(),
-            f_measured_N=f_meas,
-            tau_measured_Nm=tau_meas,
-            f_true_N=_F_ZERO if f_true is _NO_FORCE else np.array(f_true),
-            contact_object=self.scene.contact_object,
-            penetration_true_m=self.scene.penetration_m,
-            estimate=est,
-            clamp_counts=self._clamp_counts(),
-            force_limited=force_limited,
-            tau_joint_Nm=self._tau_view.copy(),
-            tau_peak_Nm=torque.peak_abs_Nm,  # (fresh, or read-only: TorqueSaturation)
-            torque_saturated=torque.saturated,
-            saturation_ticks=torque.ticks,
+        # positional, through tuple.__new__ (what the NamedTuple's own __new__ does after
+        # binding its keywords, a quarter of the cost of the keyword call): field order
+        return _tuple_new(
+            SlaveStep,
+            (
+                self.tick - 1,  # tick
+                (self.tick - 1) * self.dt_s,  # t_s
+                q,  # q_rad
+                qd,  # qd_rad_per_s
+                self._ik.q_ref_rad,  # q_ref_rad (fresh and read-only: DifferentialIK)
+                p_fk,  # p_W_tip_m
+                quat_fk,  # quat_W_tool_wxyz
+                p_true,  # p_W_tip_true_m
+                p_cmd.copy(),  # p_W_tip_cmd_m
+                f_meas,  # f_measured_N
+                tau_meas,  # tau_measured_Nm
+                _F_ZERO if f_true is _NO_FORCE else np.array(f_true),  # f_true_N
+                self.scene.contact_object,  # contact_object
+                self.scene.penetration_m,  # penetration_true_m
+                est,  # estimate
+                self._clamp_counts(),  # clamp_counts
+                force_limited,  # force_limited
+                self._tau_view.copy(),  # tau_joint_Nm
+                torque.peak_abs_Nm,  # tau_peak_Nm (fresh, or read-only: TorqueSaturation)
+                torque.saturated,  # torque_saturated
+                torque.ticks,  # saturation_ticks
+            ),
         )
 
     def _clamp_counts(self) -> np.ndarray:
