@@ -179,6 +179,12 @@ class ContactScene:
             for m, z in zip(self._mat, self._zener, strict=True)
         ]
         self._mu = [m.friction_coefficient for m in self._mat]
+        #: per object the law's constants, read by force_xyz without a method call per
+        #: substep: "kv" / "hc" (eq. 1 / 2, written out there) or "zener" (_normal_force)
+        self._law = [m.law for m in self._mat]
+        self._k = [m.stiffness for m in self._mat]
+        self._b = [m.damping for m in self._mat]
+        self._n = [m.exponent for m in self._mat]
         self._v_eps2 = config.friction_velocity_m_per_s**2
         self._maxwell_s = [0.0] * len(config.objects)
         #: per object, the face the tip entered through: (axis, sign) or None
@@ -199,10 +205,10 @@ class ContactScene:
         mat = self._mat[i]
         rate_pos = rate if rate > 0.0 else 0.0
         if mat.law == "kv":
-            return mat.stiffness * depth + mat.damping * rate_pos
+            return mat.stiffness * depth + mat.damping * rate_pos  # eq. (1)
         if mat.law == "hc":
             dn = depth**mat.exponent
-            return mat.stiffness * dn + mat.damping * dn * rate_pos
+            return mat.stiffness * dn + mat.damping * dn * rate_pos  # eq. (2)
         return max(
             0.0,
             mat.stiffness * depth + mat.maxwell_stiffness_N_per_m * (depth - self._maxwell_s[i]),
@@ -311,7 +317,15 @@ class ContactScene:
             if self._zener[i]:  # _relax(i, depth), written out
                 a = self._relax_a[i]
                 self._maxwell_s[i] = (self._maxwell_s[i] + a * depth) / (1.0 + a)
-            fn = self._normal_force(i, depth, rate)
+            # _normal_force(i, depth, rate), kv and hc written out (the same operations)
+            law = self._law[i]
+            if law == "kv":
+                fn = self._k[i] * depth + self._b[i] * (rate if rate > 0.0 else 0.0)  # eq. (1)
+            elif law == "hc":
+                dn = depth ** self._n[i]
+                fn = self._k[i] * dn + self._b[i] * dn * (rate if rate > 0.0 else 0.0)  # eq. (2)
+            else:
+                fn = self._normal_force(i, depth, rate)
             fx = fy = fz = 0.0
             f_n = sign * fn
             if axis == 2:
