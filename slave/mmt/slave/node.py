@@ -109,6 +109,8 @@ class SlaveNode:
         self._row: dict[str, Any] = {}
         self._link_up = False
         self.peer_restarts = 0
+        #: the last (flags, read-only array) of guard.active, guard.handed_over (rows)
+        self._guard_rows: list[tuple[tuple[Any, ...], np.ndarray] | None] = [None, None]
 
     @property
     def cmd(self) -> Any | None:
@@ -165,9 +167,14 @@ class SlaveNode:
         self._step = st
         if prev is not None:  # power the channel delivers to the slave: −f(k−1)·Δp_cmd/dt
             # per element as numpy's (−f)·(p − p_prev)/dt, on plain floats
-            pn, pp = st.p_W_tip_cmd_m.tolist(), prev.p_W_tip_cmd_m.tolist()
-            fp, dt = prev.f_measured_N.tolist(), self.dt_s
-            p_port = np.array([-fp[i] * (pn[i] - pp[i]) / dt for i in range(3)])
+            # (written out for the three axes: a comprehension's frame costs more than this)
+            pn0, pn1, pn2 = st.p_W_tip_cmd_m.tolist()
+            pp0, pp1, pp2 = prev.p_W_tip_cmd_m.tolist()
+            fp0, fp1, fp2 = prev.f_measured_N.tolist()
+            dt = self.dt_s
+            p_port = np.array(
+                [-fp0 * (pn0 - pp0) / dt, -fp1 * (pn1 - pp1) / dt, -fp2 * (pn2 - pp2) / dt]
+            )
         else:
             p_port = np.zeros(3)
         act = self._activity() if self._activity is not None else NO_ACTIVITY
@@ -211,8 +218,8 @@ class SlaveNode:
             "tau_joint_Nm": st.tau_joint_Nm,
             "tau_peak_Nm": st.tau_peak_Nm,
             "tau_saturated": st.torque_saturated,
-            "guard_active": np.array(self.guard.active),
-            "guard_handed_over": np.array(self.guard.handed_over),
+            "guard_active": self._guard_flags(0, self.guard.active),
+            "guard_handed_over": self._guard_flags(1, self.guard.handed_over),
             "p_port_W": p_port,
             "scheme_observer_J": act.observer_J,
             "scheme_pc": act.pc,
@@ -220,6 +227,18 @@ class SlaveNode:
         if self.viz is not None:
             self._log(t_s, st)
         return [msg] if msg is not None else []
+
+    def _guard_flags(self, j: int, flags: Any) -> np.ndarray:
+        """``np.array(flags)``, read-only, rebuilt only when a flag changed (the guard's
+        per-axis flags change a few times per contact: the rows in between share one)."""
+        key = tuple(flags)
+        cached = self._guard_rows[j]
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        arr = np.array(key)
+        arr.setflags(write=False)
+        self._guard_rows[j] = (key, arr)
+        return arr
 
     def _hold_initial(self) -> SlaveStep:
         p0 = np.asarray(self.cfg.slave.initial_tip_m, dtype=float)
