@@ -402,7 +402,8 @@ class DifferentialIK:
         e = self.pose_error(q, p_des_m, R_des)
         J = pin.getFrameJacobian(m, d, self._fid, pin.LOCAL_WORLD_ALIGNED)
         # J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹, applied through one Cholesky factor (MuJoCo's, no inverse)
-        A = J.dot(J.T)  # ``.dot``: the same BLAS product as ``@``, less call overhead
+        JT = J.T  # (one transposed view for the three products)
+        A = J.dot(JT)  # ``.dot``: the same BLAS product as ``@``, less call overhead
         A += self._lam2_eye6
         mujoco.mju_cholFactor(A, 0.0)
         # k_null (q_posture − q_ref) dt, per element as numpy's (q_post − q)·(k_null dt)
@@ -413,7 +414,7 @@ class DifferentialIK:
         # Δq = J⁺ e + (I − J⁺J) k_null (q_posture − q_ref) dt = J⁺(e − J null) + null, the
         # sum per element as numpy's; max_i |Δq_i| / (qd_max_i dt) as numpy's
         # maximum.reduce, NaN passing through
-        jy_l = J.T.dot(y).tolist()
+        jy_l = JT.dot(y).tolist()
         dq_l = [jy_l[i] + null_l[i] for i in range(7)]
         ratio = 0.0
         for i, x in enumerate(dq_l):
@@ -455,7 +456,7 @@ class DifferentialIK:
             twist[:3] = v_des_m_per_s
             twist[3:] = omega_des_rad_per_s
         mujoco.mju_cholSolve(y, A, twist)
-        qd_l: list[float] = J.T.dot(y).tolist()  # qd_ref = J⁺ [v_des ; ω_des]
+        qd_l: list[float] = JT.dot(y).tolist()  # qd_ref = J⁺ [v_des ; ω_des]
         lo_qd, hi_qd = self._neg_qd_max_l, self._qd_max_l
         for i in range(7):
             x = qd_l[i]

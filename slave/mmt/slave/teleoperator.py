@@ -52,6 +52,7 @@ _OBJ_SITE = int(mujoco.mjtObj.mjOBJ_SITE)
 # bound once: a module attribute lookup per substep call adds up at 5 substeps a tick
 _mj_step, _mj_step1, _mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
 _object_velocity = mujoco.mj_objectVelocity
+_mat2quat = mujoco.mju_mat2Quat
 _F64 = np.dtype(np.float64)  # np.asarray(x, dtype=float) converts ``float`` on every call
 _tuple_new = tuple.__new__
 
@@ -149,6 +150,14 @@ def rot_to_quat(R: np.ndarray) -> np.ndarray:
     return -q if q.item(0) < 0 else q  # (``item``: a float, no numpy scalar to compare)
 
 
+def _quat_of_rot_c(R: np.ndarray) -> np.ndarray:
+    """:func:`rot_to_quat` of a C-contiguous float64 (3, 3) array (Pinocchio's copied
+    rotation): the same call without the contiguity conversion's numpy call."""
+    q = np.empty(4)
+    _mat2quat(q, R.reshape(9))
+    return -q if q.item(0) < 0 else q
+
+
 class Teleoperator:
     """The slave: robot, controller, environment, sensor and estimator, stepped at 1 kHz."""
 
@@ -179,6 +188,12 @@ class Teleoperator:
         self._tip_xpos = d.site_xpos[self.models.tip_site_id]
         self._tool_xipos = d.xipos[self.models.tool_body_id]
         self._tool_xfrc = d.xfrc_applied[self.models.tool_body_id]
+        # what mj_objectVelocity(site, world axes) reads for the tip: its body's com-based
+        # velocity (angular; linear) and the subtree centre of mass of the body's root
+        mm0 = self.models.mj_model
+        tip_body = int(mm0.site_bodyid[self.models.tip_site_id])
+        self._tip_cvel = d.cvel[tip_body]
+        self._tip_root_com = d.subtree_com[int(mm0.body_rootid[tip_body])]
         #: the arm joint torques of each substep of a tick (TorqueSaturation.observe_tick)
         self._tau_sub = np.zeros((self.n_substeps, 7))
         self._tau_rows = list(self._tau_sub)
@@ -334,13 +349,21 @@ class Teleoperator:
                 self.free_ticks += 1
             else:
                 self._xfrc_set = True
+                cvel, root_com = self._tip_cvel, self._tip_root_com
                 for row in tau_rows:
                     if row is last_row:
                         opt.disableflags = flags
                     _mj_step1(mm, d)
                     px, py, pz = tip_xpos.tolist()
-                    _object_velocity(mm, d, _OBJ_SITE, tip, vel6, 0)
-                    _, _, _, vx, vy, vz = vel6.tolist()
+                    # the tip's velocity, mj_objectVelocity(site, world axes) written out as
+                    # MuJoCo's mju_transformSpatial does it (the same operations, bit for bit:
+                    # one call and a buffer fewer per substep): v = v_c − (p − c) × ω
+                    wx, wy, wz, lx, ly, lz = cvel.tolist()
+                    ox, oy, oz = root_com.tolist()
+                    dx, dy, dz = px - ox, py - oy, pz - oz
+                    vx = lx - (dy * wz - dz * wy)
+                    vy = ly - (dz * wx - dx * wz)
+                    vz = lz - (dx * wy - dy * wx)
                     f_true = fx, fy, fz = force_xyz(px, py, pz, vx, vy, vz)
                     cx, cy, cz = tool_xipos.tolist()
                     rx, ry, rz = px - cx, py - cy, pz - cz
@@ -368,7 +391,7 @@ class Teleoperator:
         p_fk, R_fk = m.pin_tip_pose(q)
         p_fk.setflags(write=False)
         self._p_fk_m = p_fk
-        quat_fk = rot_to_quat(R_fk)
+        quat_fk = _quat_of_rot_c(R_fk)  # (R_fk: a fresh C-contiguous float64 copy)
         quat_fk.setflags(write=False)
         est = self._estimate(p_fk, f_meas)
         self.tick += 1
