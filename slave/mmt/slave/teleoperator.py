@@ -52,7 +52,9 @@ _OBJ_SITE = int(mujoco.mjtObj.mjOBJ_SITE)
 # bound once: a module attribute lookup per substep call adds up at 5 substeps a tick
 _mj_step, _mj_step1, _mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
 _object_velocity = mujoco.mj_objectVelocity
+_mat2quat = mujoco.mju_mat2Quat
 _F64 = np.dtype(np.float64)  # np.asarray(x, dtype=float) converts ``float`` on every call
+_tuple_new = tuple.__new__
 
 #: a free tick's ground-truth contact force, and the read-only array its results share
 _NO_FORCE = (0.0, 0.0, 0.0)
@@ -148,6 +150,14 @@ def rot_to_quat(R: np.ndarray) -> np.ndarray:
     return -q if q.item(0) < 0 else q  # (``item``: a float, no numpy scalar to compare)
 
 
+def _quat_of_rot_c(R: np.ndarray) -> np.ndarray:
+    """:func:`rot_to_quat` of a C-contiguous float64 (3, 3) array (Pinocchio's copied
+    rotation): the same call without the contiguity conversion's numpy call."""
+    q = np.empty(4)
+    _mat2quat(q, R.reshape(9))
+    return -q if q.item(0) < 0 else q
+
+
 class Teleoperator:
     """The slave: robot, controller, environment, sensor and estimator, stepped at 1 kHz."""
 
@@ -178,6 +188,12 @@ class Teleoperator:
         self._tip_xpos = d.site_xpos[self.models.tip_site_id]
         self._tool_xipos = d.xipos[self.models.tool_body_id]
         self._tool_xfrc = d.xfrc_applied[self.models.tool_body_id]
+        # what mj_objectVelocity(site, world axes) reads for the tip: its body's com-based
+        # velocity (angular; linear) and the subtree centre of mass of the body's root
+        mm0 = self.models.mj_model
+        tip_body = int(mm0.site_bodyid[self.models.tip_site_id])
+        self._tip_cvel = d.cvel[tip_body]
+        self._tip_root_com = d.subtree_com[int(mm0.body_rootid[tip_body])]
         #: the arm joint torques of each substep of a tick (TorqueSaturation.observe_tick)
         self._tau_sub = np.zeros((self.n_substeps, 7))
         self._tau_rows = list(self._tau_sub)
@@ -333,13 +349,21 @@ class Teleoperator:
                 self.free_ticks += 1
             else:
                 self._xfrc_set = True
+                cvel, root_com = self._tip_cvel, self._tip_root_com
                 for row in tau_rows:
                     if row is last_row:
                         opt.disableflags = flags
                     _mj_step1(mm, d)
                     px, py, pz = tip_xpos.tolist()
-                    _object_velocity(mm, d, _OBJ_SITE, tip, vel6, 0)
-                    _, _, _, vx, vy, vz = vel6.tolist()
+                    # the tip's velocity, mj_objectVelocity(site, world axes) written out as
+                    # MuJoCo's mju_transformSpatial does it (the same operations, bit for bit:
+                    # one call and a buffer fewer per substep): v = v_c − (p − c) × ω
+                    wx, wy, wz, lx, ly, lz = cvel.tolist()
+                    ox, oy, oz = root_com.tolist()
+                    dx, dy, dz = px - ox, py - oy, pz - oz
+                    vx = lx - (dy * wz - dz * wy)
+                    vy = ly - (dz * wx - dx * wz)
+                    vz = lz - (dx * wy - dy * wx)
                     f_true = fx, fy, fz = force_xyz(px, py, pz, vx, vy, vz)
                     cx, cy, cz = tool_xipos.tolist()
                     rx, ry, rz = px - cx, py - cy, pz - cz
@@ -367,32 +391,37 @@ class Teleoperator:
         p_fk, R_fk = m.pin_tip_pose(q)
         p_fk.setflags(write=False)
         self._p_fk_m = p_fk
-        quat_fk = rot_to_quat(R_fk)
+        quat_fk = _quat_of_rot_c(R_fk)  # (R_fk: a fresh C-contiguous float64 copy)
         quat_fk.setflags(write=False)
         est = self._estimate(p_fk, f_meas)
         self.tick += 1
-        return SlaveStep(
-            tick=self.tick - 1,
-            t_s=(self.tick - 1) * self.dt_s,
-            q_rad=q,
-            qd_rad_per_s=qd,
-            q_ref_rad=self._ik.q_ref_rad,  # (fresh and read-only: DifferentialIK)
-            p_W_tip_m=p_fk,
-            quat_W_tool_wxyz=quat_fk,
-            p_W_tip_true_m=p_true,
-            p_W_tip_cmd_m=p_cmd.copy(),
-            f_measured_N=f_meas,
-            tau_measured_Nm=tau_meas,
-            f_true_N=_F_ZERO if f_true is _NO_FORCE else np.array(f_true),
-            contact_object=self.scene.contact_object,
-            penetration_true_m=self.scene.penetration_m,
-            estimate=est,
-            clamp_counts=self._clamp_counts(),
-            force_limited=force_limited,
-            tau_joint_Nm=self._tau_view.copy(),
-            tau_peak_Nm=torque.peak_abs_Nm,  # (fresh, or read-only: TorqueSaturation)
-            torque_saturated=torque.saturated,
-            saturation_ticks=torque.ticks,
+        # positional, through tuple.__new__ (what the NamedTuple's own __new__ does after
+        # binding its keywords, a quarter of the cost of the keyword call): field order
+        return _tuple_new(
+            SlaveStep,
+            (
+                self.tick - 1,  # tick
+                (self.tick - 1) * self.dt_s,  # t_s
+                q,  # q_rad
+                qd,  # qd_rad_per_s
+                self._ik.q_ref_rad,  # q_ref_rad (fresh and read-only: DifferentialIK)
+                p_fk,  # p_W_tip_m
+                quat_fk,  # quat_W_tool_wxyz
+                p_true,  # p_W_tip_true_m
+                p_cmd.copy(),  # p_W_tip_cmd_m
+                f_meas,  # f_measured_N
+                tau_meas,  # tau_measured_Nm
+                _F_ZERO if f_true is _NO_FORCE else np.array(f_true),  # f_true_N
+                self.scene.contact_object,  # contact_object
+                self.scene.penetration_m,  # penetration_true_m
+                est,  # estimate
+                self._clamp_counts(),  # clamp_counts
+                force_limited,  # force_limited
+                self._tau_view.copy(),  # tau_joint_Nm
+                torque.peak_abs_Nm,  # tau_peak_Nm (fresh, or read-only: TorqueSaturation)
+                torque.saturated,  # torque_saturated
+                torque.ticks,  # saturation_ticks
+            ),
         )
 
     def _clamp_counts(self) -> np.ndarray:
