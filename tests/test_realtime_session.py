@@ -85,10 +85,12 @@ def test_late_ticks_at_most_3x_a_bare_loop(runs: dict[str, Any], role: str) -> N
     "process (mmt doctor's paced loop, SCHED_FIFO): "
     "while a node sleeps between ticks the other processes run on its core and evict its "
     "caches; a pure spin wait gives the standalone median back but is throttled by the "
-    "kernel's RT limit (late ticks 4.5 %), a partial spin does not help. Session 10: the bound is "
-    "below the node's own tail, since in lockstep (no pacing, no sleep) the slave's p99 over "
-    "paper_session is 479 us against a 204 us median (load 2); the contact ticks cost twice the "
-    "free-space ones that give the standalone median (issue 16)",
+    "kernel's RT limit (late ticks 4.5 %), a partial spin does not help. Session 11 "
+    "(contact16, callgrind and 6 identical in-process lockstep replays of paper_session): "
+    "the work is within the bound, the interference is not. A contact tick is 1.19x the "
+    "instructions of a free-space one, the 30 estimator re-run ticks 3.2x; each tick's "
+    "fastest time over the 6 runs has p99 / median 1.23-1.61, while each run's own is "
+    "2.3-4.9 (session 10 had blamed the contact ticks' cost: wrong) (issue 16)",
 )
 @pytest.mark.parametrize("role", ["slave", "master"])
 def test_tick_p99_at_most_2x_the_standalone_median(runs: dict[str, Any], role: str) -> None:
