@@ -323,16 +323,7 @@ class Sprls2:
                     pert = self.p_max
                 a += pert
                 c += pert
-        # P bounded (module doc, "Robustness"): ``_bound`` written out (no call per tick)
-        dmax = a if a > c else c
-        if dmax > self.p_max:
-            s = self.p_max / dmax
-            a, b, c = a * s, b * s, c * s
-        dmin = a if a < c else c
-        if dmin < self.p_min:
-            lift = self.p_min - dmin
-            a += lift
-            c += lift
+        a, b, c = self._bound(a, b, c)  # P bounded (module doc, "Robustness")
         # plain clipping, not the P⁻¹-metric projection of :func:`project_box`: KV's K and B
         # are not collinear the way HC's ln K and n are (δx and δẋ are different signals),
         # and on the steel-plate press (tests/test_teleoperator.py) the projection gave the
@@ -525,32 +516,9 @@ class Sprls3:
                 na += pert
                 nd += pert
                 nf += pert
-        # P bounded (module doc, "Robustness"): ``_bound`` written out (no call per tick;
-        # max()/min() of three as their pairwise comparisons, first of equals kept)
-        dmax = na
-        if nd > dmax:
-            dmax = nd
-        if nf > dmax:
-            dmax = nf
-        p_max = self.p_max
-        if dmax > p_max:
-            s = p_max / dmax
-            na, nb, nc, nd, ne, nf = na * s, nb * s, nc * s, nd * s, ne * s, nf * s
-        dmin = na
-        if nd < dmin:
-            dmin = nd
-        if nf < dmin:
-            dmin = nf
-        if dmin < self.p_min:
-            lift = self.p_min - dmin
-            na += lift
-            nd += lift
-            nf += lift
+        na, nb, nc, nd, ne, nf = self._bound(na, nb, nc, nd, ne, nf)  # P bounded (module doc)
         # θ onto its box in the metric of P⁻¹ (module doc); inside (the usual tick) as it is
-        if not (
-            self.lo0 <= n0 <= self.hi0 and self.lo1 <= n1 <= self.hi1 and self.lo2 <= n2 <= self.hi2
-        ):
-            n0, n1, n2 = self._project((n0, n1, n2), (na, nb, nc, nd, ne, nf))
+        n0, n1, n2 = self._project((n0, n1, n2), (na, nb, nc, nd, ne, nf))
         if not (
             _isfinite(err)
             and _isfinite(n0)
